@@ -64,7 +64,9 @@ class LIF(nn.Module):
 
     ``alpha`` in [0, 1] is the membrane decay, ``gain`` the input gain mode. The state
     (the membrane ``V``, shaped like the input current) starts at zero after
-    :meth:`reset_state` and is created lazily on the first step.
+    :meth:`reset_state` and is created lazily on the first step. After each step
+    ``membrane`` holds that step's membrane before the reset (what was compared with the
+    threshold), for losses on the membrane.
     """
 
     def __init__(self, alpha: float, gain: Gain = "1-alpha", threshold: float = 1.0):
@@ -78,16 +80,18 @@ class LIF(nn.Module):
         self.register_buffer("gain", torch.tensor(gain_value(alpha, gain)), persistent=False)
         self.register_buffer("threshold", torch.tensor(float(threshold)), persistent=False)
         self.v: Tensor | None = None
+        self.membrane: Tensor | None = None
 
     def forward(self, current: Tensor) -> Tensor:
         v = torch.zeros_like(current) if self.v is None else self.v
         v = self.alpha * v + self.gain * current
         spikes = spike(v - self.threshold)
+        self.membrane = v
         self.v = v * (1.0 - spikes.detach())
         return spikes
 
     def reset_state(self) -> None:
-        self.v = None
+        self.v = self.membrane = None
 
     def get_state(self) -> Tensor | None:
         return self.v

@@ -174,6 +174,39 @@ def test_scalar_and_per_neuron_parameters_and_missing_v_reset(tmp_path, rng):
     assert read_nir(write_raw(tmp_path / "c.nir", nodes, edges)).nodes["lif"].v_threshold.shape == (4,)
 
 
+@pytest.mark.parametrize("discretisation", ["euler", "exact"])
+def test_v_leak_folds_into_the_bias_and_keeps_nirs_dynamics(tmp_path, rng, discretisation):
+    n_in, n, steps, dt, tau = 6, 4, 40, 1e-4, 1e-3
+    leak = np.array([0.5, -0.3, 0.0, 0.8], np.float32)
+    neuron = lif((n,), r=np.float32(3.0), v_leak=leak)
+    nodes, edges = mlp(rng, n_in, n, neuron)
+    graph = read_nir(write_raw(tmp_path / "leak.nir", nodes, edges), discretisation=discretisation)
+    x = (rng.random((steps, 1, n_in)) < 0.4).astype(np.float32)
+    spikes = run_graph(graph, {"input": x}).outputs["output"][:, 0]
+    decay = 1 - dt / tau if discretisation == "euler" else np.exp(-dt / tau)
+    fc = nodes["fc"]
+    v, expected = np.zeros(n), []
+    for t in range(steps):  # NIR's LIF, discretised: v relaxes towards v_leak + r I
+        v = decay * v + (1 - decay) * (leak + 3.0 * (fc["weight"] @ x[t, 0] + fc["bias"]))
+        expected.append(v >= 1.0)
+        v = np.where(expected[-1], 0.0, v)
+    np.testing.assert_array_equal(spikes, np.array(expected, np.float32))
+    assert 0 < spikes.mean() < 1
+    bias = graph.nodes["fc"].bias
+    np.testing.assert_allclose(bias - fc["bias"], leak / 3.0, rtol=1e-5, atol=1e-7)
+
+    conv_leak = np.broadcast_to(np.array([0.2, 0.0], np.float32)[:, None, None], (2, 3, 3)).copy()
+    conv = {"input": {"type": "Input", "shape": np.array([1, 3, 3])},
+            "conv": {"type": "Conv2d", "weight": rng.standard_normal((2, 1, 3, 3)).astype(np.float32), "padding": 1, "bias": np.zeros(2, np.float32)},
+            "lif": lif((2, 3, 3), v_leak=conv_leak), "output": {"type": "Output", "shape": np.array([2, 3, 3])}}
+    conv_edges = [("input", "conv"), ("conv", "lif"), ("lif", "output")]
+    folded = read_nir(write_raw(tmp_path / "conv.nir", conv, conv_edges)).nodes["conv"].bias
+    np.testing.assert_allclose(folded, [0.02, 0.0], atol=1e-7)  # v_leak / r with r = tau / dt = 10
+    conv_leak[0, 1, 1] = 0.5
+    with pytest.raises(NIRError, match="'lif'.*varies within a channel"):
+        read_nir(write_raw(tmp_path / "conv2.nir", conv, conv_edges))
+
+
 def test_conv_int_and_tuple_fields_same_valid_padding_and_batch_axes(tmp_path, rng):
     w = rng.standard_normal((3, 2, 3, 3)).astype(np.float32)
     nodes = {
@@ -285,7 +318,8 @@ def _bad_files(tmp_path, rng):
     yield "LI", write_raw(tmp_path / "li.nir", {**nodes, "lif": {"type": "LI", "tau": np.ones(4), "r": np.ones(4), "v_leak": np.zeros(4)}}, edges), "'lif' \\(LI\\)"
     yield "cycle", write_raw(tmp_path / "cy.nir", {**nodes, "rec": {"type": "Linear", "weight": np.eye(4, dtype=np.float32)}},
                              edges + [("lif", "rec"), ("rec", "lif")]), "cycle .*lif.*rec.*recurrent"
-    yield "v_leak", write_raw(tmp_path / "vl.nir", {**nodes, "lif": lif((4,), v_leak=np.full(4, 0.2))}, edges), "'lif'.*v_leak"
+    yield "v_leak", write_raw(tmp_path / "vl.nir", {**nodes, "lif": lif((4,), v_leak=np.full(4, 0.2)), "fc2": nodes["fc"]},
+                              edges + [("input", "fc2"), ("fc2", "lif")]), "'lif'.*v_leak.*not fed by one layer"
     yield "euler alpha < 0", write_raw(tmp_path / "dt.nir", {**nodes, "lif": lif((4,), tau=5e-5)}, edges), "'lif'.*outside \\[0, 1\\]"
     cuba = {"type": "CubaLIF", "tau_syn": np.full(4, 1e-3), "tau_mem": np.full(4, 1e-3), "r": np.ones(4), "v_leak": np.zeros(4), "v_threshold": np.ones(4)}
     yield "synaptic memory", write_raw(tmp_path / "cu.nir", {**nodes, "lif": cuba}, edges), "'lif' \\(CubaLIF\\).*synaptic"

@@ -19,6 +19,16 @@ def test_lif_follows_the_paper_update_with_reset_to_zero():
     assert membranes == pytest.approx([0.6, 0.9, 0.45, 0.0])
 
 
+def test_membrane_is_the_pre_reset_potential():
+    lif = snn.LIF(alpha=0.5, gain="1")
+    lif(torch.tensor([0.6, 1.5]))
+    assert lif.membrane.tolist() == pytest.approx([0.6, 1.5]) and lif.get_state().tolist() == pytest.approx([0.6, 0.0])
+    lif(torch.tensor([0.8, 0.2]))
+    assert lif.membrane.tolist() == pytest.approx([1.1, 0.2])
+    lif.reset_state()
+    assert lif.membrane is None and lif.get_state() is None
+
+
 def test_threshold_is_inclusive():
     lif = snn.LIF(alpha=0.0, gain="1")
     assert lif(torch.tensor([1.0, 0.999])).tolist() == [1.0, 0.0]

@@ -134,6 +134,39 @@ def test_run_metadata_and_whole_sequence_evaluation(data):
     np.testing.assert_array_equal(alone, result.evaluation.outputs[first.name])
 
 
+def test_initialisation_fires_hidden_layers_at_the_rate_and_outputs_at_the_label_prior(data):
+    from snnmap.nn import LIF, run_sequence
+    from snnmap.training.data import batch_tensors
+    from snnmap.training.train import _INIT_WINDOWS, _initialise
+
+    train = data.select(data.names()[:6])
+    scaler, settings = Standardizer.fit(train), dataclasses.replace(TINY, init_rate=0.2)
+    model = build_model("lidar-snn", alpha=0.6, gain="1-alpha", seed=0)
+    factors = _initialise(model, train, scaler, settings, np.random.default_rng(5), torch.device("cpu"))
+    assert set(factors) == {"conv1", "conv2", "conv3", "fc1", "fc2", "fc3", "fc4", "fc4_bias_shift"}
+    picks = windows(train, settings.window, np.random.default_rng(5))[:_INIT_WINDOWS]
+    lidar, raw, labels = batch_tensors(train, picks, settings.window, torch.device("cpu"))
+    rates = {}
+    for name, module in model.named_children():
+        if isinstance(module, LIF):
+            module.register_forward_hook(lambda _m, _i, out, name=name: rates.setdefault(name, []).append(out.mean().item()))
+    with torch.no_grad():
+        run_sequence(model, lidar, scaler.apply(raw))
+    prior = (labels > 0).float().mean().item()
+    assert prior > 0.6 and np.mean(rates.pop("fc4_lif")) == pytest.approx(prior, abs=0.05)
+    assert all(np.mean(r) == pytest.approx(0.2, abs=0.05) for r in rates.values()), rates
+
+
+@pytest.mark.parametrize("loss", ["membrane", "spikes"])
+def test_both_snn_losses_train_and_are_recorded(data, loss):
+    settings = dataclasses.replace(TINY, epochs=1, loss=loss)
+    result = train_run(data, RunSpec("lidar-snn", 0, 4, alpha=0.6, gain="1"), settings, progress=False)
+    assert result.metadata["settings"]["loss"] == loss and math.isfinite(result.metadata["train_loss"][0])
+    assert not result.model.fc4_lif._forward_hooks
+    with pytest.raises(SnnmapError, match="loss must be"):
+        TrainSettings(loss="bce")
+
+
 def test_cnn_run_and_spec_validation(data):
     result = train_run(data, RunSpec("lidar-cnn", 2, 4), dataclasses.replace(TINY, epochs=1), progress=False)
     assert result.metadata["alpha"] is None and math.isfinite(result.evaluation.mse) and result.evaluation.mse <= 4

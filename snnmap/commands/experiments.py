@@ -43,7 +43,7 @@ def cmd_data_show(args: argparse.Namespace) -> int:
 def _settings(args: argparse.Namespace):
     from snnmap.training.train import TrainSettings
 
-    return TrainSettings(epochs=args.epochs, window=args.window, batch=args.batch, lr=args.lr, seed=args.seed, device=args.device)
+    return TrainSettings(epochs=args.epochs, window=args.window, batch=args.batch, lr=args.lr, seed=args.seed, loss=args.loss, device=args.device)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -106,12 +106,16 @@ def _learning_rate(text: str) -> float:
 
 
 def _training_options(parser: argparse.ArgumentParser) -> None:
+    from snnmap.training.train import SNN_LOSSES
+
     parser.add_argument("--data", required=True, metavar="DIR", help="dataset folder (snnmap data generate)")
     parser.add_argument("--epochs", type=positive, default=90, help="training epochs (default 90, as the paper)")
     parser.add_argument("--window", type=positive, default=20, help="BPTT window in frames (default 20 = 2 s at 10 fps)")
     parser.add_argument("--batch", type=positive, default=16, help="windows per Adam step (default 16)")
     parser.add_argument("--lr", type=_learning_rate, default=1e-3, help="Adam learning rate (default 1e-3)")
     parser.add_argument("--seed", type=int, default=0, help="weight initialisation and window-order seed (default 0)")
+    parser.add_argument("--loss", choices=SNN_LOSSES, default="membrane",
+                        help="SNN loss: MSE of tanh(V - threshold) of the output membrane (default) or of the remapped spikes 2s-1 (the paper's)")
     parser.add_argument("--split-seed", type=int, default=0, help="seed of the sequence-level fold split (default 0)")
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto", help="auto: CUDA when available (default)")
     parser.add_argument("--threads", type=positive, help="torch CPU threads per run (default: all cores; 1 is faster on a busy machine)")

@@ -16,11 +16,14 @@ Conv1d         Conv2d of unit height: the [C, N] tensors around it become [C, 1,
 Sum/AvgPool2d  SumPool2d / AvgPool2d
 Flatten        Flatten (per-sample axes; a batch-first start_dim is detected and shifted)
 LIF            LIF: ``tau dv/dt = (v_leak - v) + r I``; alpha = 1 - dt/tau (``euler``) or
-               exp(-dt/tau) (``exact``), gain = (1 - alpha) r for both, v_leak must be 0.
-               So a discrete V[k+1] = a V[k] + b J is tau = dt/(1-a) (euler), r = b/(1-a).
+               exp(-dt/tau) (``exact``), gain = (1 - alpha) r for both. So a discrete
+               V[k+1] = a V[k] + b J is tau = dt/(1-a) (euler), r = b/(1-a). A non-zero
+               v_leak adds (1 - alpha) v_leak per step under both discretisations, i.e. a
+               constant input v_leak / r: it is folded into the bias of the one Affine,
+               Linear or Conv that alone feeds the neuron (per channel for a conv).
 IF             LIF with alpha = 1, gain = dt r (``dv/dt = r I``)
 CubaLIF        LIF when its current has no memory (alpha_syn = 0: tau_syn = dt for euler,
-               0 for exact); gain = (1 - alpha_mem) r (1 - alpha_syn) w_in
+               0 for exact); gain = (1 - alpha_mem) r (1 - alpha_syn) w_in; v_leak as LIF
 Threshold      LIF with alpha = 0, gain = 1 (it forgets every step)
 Scale          folded into the gain of the neurons it alone feeds, else a diagonal Linear
 NIRGraph       flattened: inner nodes are named ``outer.inner``
@@ -369,7 +372,9 @@ class _Builder:
         shapes = Graph(nodes, edges).shapes()
         for name, node in self.nodes.items():
             if node["type"] in NEURONS:
-                nodes[name] = self._neuron(name, node, shapes[name], lifted[name])
+                nodes[name], drive = self._neuron(name, node, shapes[name], lifted[name])
+                if drive is not None:
+                    self._fold_drive(name, drive, nodes)
         graph = Graph(nodes, edges)
         graph.shapes()
         for name in self.nodes:
@@ -476,7 +481,9 @@ class _Builder:
         except ValueError:
             raise NIRError(f"node {name!r} ({node['type']}): {field} has shape {list(value.shape)}, the layer is {list(shape)}") from None
 
-    def _neuron(self, name: str, node: dict, shape: tuple[int, ...], lifted: bool) -> ir.LIF:
+    def _neuron(self, name: str, node: dict, shape: tuple[int, ...], lifted: bool) -> tuple[ir.LIF, np.ndarray | None]:
+        """The IR neuron, and the constant input ``x`` with ``gain * x = (1 - alpha) v_leak``
+        (None when v_leak is 0) that stands for a resting potential."""
         kind = node["type"]
 
         def p(field: str, default=None) -> np.ndarray:
@@ -500,16 +507,34 @@ class _Builder:
             alpha, gain = zeros, ones
         gain = gain * p("_scale", 1.0)
         gain = np.where(np.abs(gain - 1) <= 4 * self._eps(node), 1.0, gain)
+        drive = None
         if np.any(leak != 0):
-            raise NIRError(f"node {name!r} ({kind}): v_leak is {leak.flat[np.flatnonzero(leak)[0]]:g}, not 0; snnmap neurons rest at 0 "
-                           "(fold v_leak / r into the bias of the layer before it)")
+            if np.any(gain[leak != 0] == 0):
+                raise NIRError(f"node {name!r} ({kind}): v_leak is not 0 where the input gain is 0; snnmap neurons rest at 0")
+            drive = np.divide((1 - alpha) * leak, gain, out=np.zeros(shape), where=leak != 0)
         if not np.all((alpha >= 0) & (alpha <= 1)):
             raise NIRError(f"node {name!r} ({kind}): its time constant gives alpha {alpha.min():.3g}..{alpha.max():.3g}, outside [0, 1], "
                            f"with dt={self.dt:g} ({self.discretisation}); pass a smaller dt or the exact discretisation")
         threshold = p("threshold") if kind == "Threshold" else p("v_threshold")
         reset = zeros if kind == "Threshold" else p("v_reset", 0.0)
         return ir.LIF(_compact(alpha), _compact(gain), _compact(threshold), _compact(reset),
-                      _gain_mode(self.info.get("gain_modes", {}).get(name), alpha, gain))
+                      _gain_mode(self.info.get("gain_modes", {}).get(name), alpha, gain)), drive
+
+    def _fold_drive(self, name: str, drive: np.ndarray, nodes: dict[str, ir.Node]) -> None:
+        """Add a neuron's resting-potential input ``drive`` to the bias of the synaptic layer
+        that alone feeds it; snnmap neurons rest at 0, so there is nowhere else to put it."""
+        sources = self.src(name)
+        layer = nodes[sources[0]] if len(sources) == 1 else None
+        fix = "snnmap neurons rest at 0, and v_leak folds into the bias of a lone Affine, Linear or Conv feeding the neuron"
+        if not isinstance(layer, (ir.Linear, ir.Conv2d)) or self.dst(sources[0]) != [name]:
+            raise NIRError(f"node {name!r} ({self.kind(name)}): v_leak is not 0 and the neuron is not fed by one layer of its own; {fix}")
+        if isinstance(layer, ir.Conv2d):
+            per_channel = drive.reshape(drive.shape[0], -1)
+            if not np.allclose(per_channel, per_channel[:, :1], rtol=1e-6, atol=0):
+                raise NIRError(f"node {name!r} ({self.kind(name)}): v_leak / r varies within a channel after a conv; {fix} per channel")
+            drive = per_channel[:, 0]
+        bias = np.zeros(drive.shape[0], np.float32) if layer.bias is None else layer.bias
+        nodes[sources[0]] = dataclasses.replace(layer, bias=(bias + drive).astype(np.float32))
 
     @staticmethod
     def _eps(node: dict) -> float:

@@ -4,21 +4,37 @@ Training (paper Sec. III-C, IV): each epoch tiles the training sequences into wi
 ``window`` frames (:func:`~snnmap.training.data.windows`), shuffles them and takes Adam
 steps (lr ``1e-3``, default betas) on batches of ``batch`` windows. The SNN runs each
 window from zero membrane state (BPTT through all its steps); the CNN is stateless and
-sees the same frames. The loss is
+sees the same frames. The loss is the mean squared error over frames, batch and both
+motor channels,
 
-.. math:: L = \frac{1}{W B \cdot 2} \sum_{k, b, j} \bigl(y_{kbj} - c(o_{kbj})\bigr)^2
+.. math:: L = \frac{1}{W B \cdot 2} \sum_{k, b, j} \bigl(y_{kbj} - c_{kbj}\bigr)^2,
+   \qquad y \in \{-1, +1\},
 
-with :math:`c` the model's :meth:`command` map (SNN :math:`2s - 1`, CNN the tanh output)
-and :math:`y \in \{-1, +1\}` the label commands. Kinematics are standardised with mean and
-std of the training frames; after training the map is folded into FC2
-(:meth:`~snnmap.training.data.Standardizer.fold_into`), so the saved model takes raw
-kinematics like every other snnmap consumer, and the statistics go into the metadata.
+where for the CNN :math:`c` is its tanh output and for the SNN it depends on ``loss``:
+
+* ``"spikes"`` (the paper's recipe): :math:`c = 2s - 1`, the remapped output spike, with
+  the surrogate gradient through :math:`s`;
+* ``"membrane"`` (default): :math:`c = \tanh(V - \theta)`, with :math:`V` the output
+  neurons' membrane before reset. Its sign is the spike's (``V >= theta`` fires), so the
+  deployed network and the test metric are unchanged. Why: labels are ~90 % "+1" per
+  channel, and on frames it cannot yet tell apart the spike loss is lowest when the
+  output always fires. Its membrane then climbs far above threshold, where the Gaussian
+  surrogate is ~0, and the network stops learning (measured: it stays at the
+  always-forward MSE for 20 epochs). The tanh keeps a gradient that grows with the
+  error, as the CNN's tanh does.
+
+Kinematics are standardised with mean and std of the training frames; after training the
+map is folded into FC2 (:meth:`~snnmap.training.data.Standardizer.fold_into`), so the
+saved model takes raw kinematics like every other snnmap consumer, and the statistics go
+into the metadata.
 
 Initialisation: PyTorch's default init leaves the LIF layers below threshold (with gain
 1 - alpha even more so), the surrogate gradient vanishes through the depth and the output
 never learns to fire. So the SNN's weights are first rescaled per layer to fire at
 ``init_rate`` (default 0.1) on a few training windows
-(:func:`~snnmap.models.scale_to_spike`, a data-dependent init in the spirit of LSUV).
+(:func:`~snnmap.models.scale_to_spike`, a data-dependent init in the spirit of LSUV), and
+then the output layer's bias is shifted so each output fires as often as its label is +1
+on those windows (the label prior; as a classifier's bias is set to the class prior).
 
 Evaluation runs the network over each whole test sequence from zero state (all test
 sequences at once, zero-padded at the end and masked, which leaves a causal network's
@@ -56,6 +72,7 @@ from snnmap.training.data import (
 from snnmap.training.ops import OpCounter
 
 MODEL_KINDS = ("lidar-snn", "lidar-cnn")
+SNN_LOSSES = ("membrane", "spikes")
 _INIT_WINDOWS = 4
 
 
@@ -69,6 +86,7 @@ class TrainSettings:
     lr: float = 1e-3
     seed: int = 0
     init_rate: float | None = 0.1
+    loss: str = "membrane"
     device: str = "auto"
 
     def __post_init__(self) -> None:
@@ -80,6 +98,8 @@ class TrainSettings:
             raise SnnmapError(f"init rate must lie in (0, 1), not {self.init_rate!r}")
         if not self.lr > 0:
             raise SnnmapError(f"learning rate must be positive, not {self.lr!r}")
+        if self.loss not in SNN_LOSSES:
+            raise SnnmapError(f"SNN loss must be {' or '.join(SNN_LOSSES)}, not {self.loss!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise SnnmapError(f"device must be auto, cpu or cuda, not {self.device!r}")
 
@@ -205,18 +225,47 @@ def evaluate(model: nn.Module, series: list[Series], device: torch.device | str 
 
 
 def _initialise(model: nn.Module, train: list[Series], scaler: Standardizer, settings: TrainSettings, rng: np.random.Generator, device: torch.device) -> dict[str, float]:
-    """Data-dependent SNN initialisation: scale each LIF layer's incoming weights and bias
-    (in forward order) so it fires at ``settings.init_rate`` on a few training windows.
+    """Data-dependent SNN initialisation (see the module doc) on a few training windows:
+    scale each LIF layer's incoming weights and bias, in forward order, to fire at
+    ``settings.init_rate``, then shift the output bias to the label prior.
 
-    With PyTorch's default init and a gain below 1 the LIF layers stay below threshold, the
-    surrogate gradient vanishes through the depth and training never makes the output fire.
-    Returns the factor per layer ({} for the CNN, ``init_rate=None`` or a zero input gain).
+    Returns the factor per layer plus ``"fc4_bias_shift"`` ({} for the CNN,
+    ``init_rate=None`` or a zero input gain).
     """
     if not isinstance(model, LidarSNN) or settings.init_rate is None or (model.gain == "1-alpha" and model.alpha == 1.0):
         return {}
     picks = windows(train, settings.window, rng)[:_INIT_WINDOWS]
-    lidar, raw, _ = batch_tensors(train, picks, settings.window, device)
-    return scale_to_spike(model, lidar, scaler.apply(raw), rate=settings.init_rate)
+    lidar, raw, labels = batch_tensors(train, picks, settings.window, device)
+    kinematics = scaler.apply(raw)
+    initial = scale_to_spike(model, lidar, kinematics, rate=settings.init_rate)
+    initial["fc4_bias_shift"] = _match_output_prior(model, lidar, kinematics, (labels > 0).float().mean((0, 1)))
+    return initial
+
+
+def _match_output_prior(model: LidarSNN, lidar: Tensor, kinematics: Tensor, prior: Tensor) -> float:
+    """Add one shift to the output bias, by bisection, so the outputs' mean firing rate
+    equals the mean of ``prior`` (per-output rates of +1 labels); returns the shift."""
+    bias = model.fc4.bias
+    base, target = bias.detach().clone(), float(prior.mean())
+    low, high = -32.0, 32.0
+    with torch.no_grad():
+        for _ in range(24):
+            mid = (low + high) / 2
+            bias.copy_(base + mid)
+            if run_sequence(model, lidar, kinematics).mean().item() < target:
+                low = mid
+            else:
+                high = mid
+        bias.copy_(base + high)
+    return high
+
+
+def _loss(model: nn.Module, output: Tensor, membranes: list[Tensor], labels: Tensor, loss: str) -> Tensor:
+    """The training loss of the module doc; ``membranes`` are the SNN output's per-step
+    pre-reset membranes (empty for the CNN)."""
+    if isinstance(model, LidarSNN) and loss == "membrane":
+        return torch.nn.functional.mse_loss(torch.tanh(torch.stack(membranes) - model.fc4_lif.threshold), labels)
+    return torch.nn.functional.mse_loss(model.command(output), labels)
 
 
 def train_run(
@@ -241,6 +290,8 @@ def train_run(
     rng = np.random.default_rng(np.random.SeedSequence([settings.seed, spec.fold]))
     initial = _initialise(model, train, scaler, settings, rng, device)
     optimiser = torch.optim.Adam(model.parameters(), lr=settings.lr)
+    membranes: list[Tensor] = []
+    hook = model.fc4_lif.register_forward_hook(lambda lif, _i, _o: membranes.append(lif.membrane)) if isinstance(model, LidarSNN) else None
     losses: list[float] = []
     bar = tqdm(range(settings.epochs), desc=spec.run_id, unit="epoch", disable=not progress, leave=False)
     for _ in bar:
@@ -249,14 +300,17 @@ def train_run(
         total = 0.0
         for i in range(0, len(picks), settings.batch):
             lidar, raw, labels = batch_tensors(train, picks[i : i + settings.batch], settings.window, device)
+            membranes.clear()
             output = forward_frames(model, lidar, scaler.apply(raw))
-            loss = torch.nn.functional.mse_loss(model.command(output), labels)
+            loss = _loss(model, output, membranes, labels, settings.loss)
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
             optimiser.step()
             total += loss.item() * labels.shape[1]
         losses.append(total / len(picks))
         bar.set_postfix(loss=f"{losses[-1]:.4f}")
+    if hook is not None:
+        hook.remove()
     reset_state(model)
     scaler.fold_into(model.fc2)
     evaluation = evaluate(model, test, device)
