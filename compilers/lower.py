@@ -103,9 +103,11 @@ class _Lowering:
         shape = self.shapes[name]
         if not np.all(node.v_reset == 0):
             raise LoweringError(f"LIF {name!r} resets to {node.v_reset}; hardware targets reset to 0")
-        alphas = np.unique(node.alpha)
-        if alphas.size != 1:
-            raise LoweringError(f"LIF {name!r} has per-neuron alpha; targets take one decay per layer")
+        alphas, current_alphas = np.unique(node.alpha), np.unique(node.alpha_syn)
+        if alphas.size != 1 or current_alphas.size != 1:
+            raise LoweringError(f"LIF {name!r} has per-neuron alpha{'' if alphas.size == 1 else '_syn'}; targets take one decay per layer")
+        if not 0 <= current_alphas[0] <= 1:
+            raise LoweringError(f"LIF {name!r} has a current decay alpha_syn {current_alphas[0]:g} outside [0, 1]")
         for field in ("gain", "v_threshold"):
             per_channel = _full(getattr(node, field), shape).reshape(shape[0], -1)
             if np.any(per_channel != per_channel[:, :1]):
@@ -120,7 +122,8 @@ class _Lowering:
             if self.shapes[src] != shape:
                 raise LoweringError(f"LIF {name!r} has shape {shape} but its input {src!r} has {self.shapes[src]}")
             bias += self._weight_op(src, op, name)
-        self.populations[name] = Population(name, shape, "lif", float(alphas[0]), _full(node.gain, shape), _full(node.v_threshold, shape), bias)
+        self.populations[name] = Population(name, shape, "lif", float(alphas[0]), _full(node.gain, shape), _full(node.v_threshold, shape), bias,
+                                            float(current_alphas[0]))
         self._add_source(name)
 
     def _maxpool(self, name: str, node: ir.MaxPool2d) -> None:

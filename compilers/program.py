@@ -42,6 +42,7 @@ class PopulationEntry(Shaped):
     shift: int  # weight exponent of its spike synapses: J = (sum w*s) * 2**shift + dense + bias
     alpha: float
     gain: float
+    current_decay: int | None = None  # CUBA layers: the synaptic current's decay constant
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,7 +108,8 @@ def build_program(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, partit
         shifts = {p.shift for p in qgraph.into(name) if qgraph.inputs.get(p.src, None) is None or qgraph.inputs[p.src].encoding == "spikes"}
         if len(shifts) > 1:
             raise SnnmapError(f"population {name!r} has spike projections with different weight exponents {sorted(shifts)}")
-        entries.append(PopulationEntry(name, pop.shape, pop.kind, index.offsets[name], pop.decay, shifts.pop() if shifts else 0, pop.alpha, pop.gain))
+        entries.append(PopulationEntry(name, pop.shape, pop.kind, index.offsets[name], pop.decay, shifts.pop() if shifts else 0, pop.alpha, pop.gain,
+                                       pop.current_decay))
         thresholds.append(np.broadcast_to(pop.threshold, pop.shape).ravel())
         biases.append(np.broadcast_to(pop.bias, pop.shape).ravel())
     dense = tuple(DenseEntry(p.name, p.src, p.dst, p.weight.astype(np.int64), p.src_index, p.shift)

@@ -81,7 +81,8 @@ class Projection:
 
 @dataclass(frozen=True, eq=False)
 class Population(Shaped):
-    """Float neurons: ``V = alpha*V + gain*J``; spike when ``V >= v_threshold``; reset to 0.
+    """Float neurons: ``I = alpha_syn*I + J``, ``V = alpha*V + gain*I``; spike when
+    ``V >= v_threshold``; reset V to 0 (``I = J`` when ``alpha_syn`` is 0).
 
     ``kind`` is "lif" or "pool" (a max pool on spikes: unit weights, threshold 1, no
     memory). Arrays broadcast to ``shape``; ``bias`` is added to J before the gain.
@@ -94,6 +95,7 @@ class Population(Shaped):
     gain: np.ndarray
     v_threshold: np.ndarray
     bias: np.ndarray
+    alpha_syn: float = 0.0
 
 
 class _Network:
@@ -124,7 +126,8 @@ class SpikingGraph(_Network):
 @dataclass(frozen=True, eq=False)
 class QPopulation(Shaped):
     """Integer neurons per the target's NeuronSpec; ``scale`` is integer membrane units per
-    float unit (per output channel where the target allows it)."""
+    float unit (per output channel where the target allows it); ``current_decay`` is the
+    CUBA current's decay constant, None for a layer without a current state."""
 
     name: str
     shape: Shape
@@ -135,6 +138,8 @@ class QPopulation(Shaped):
     scale: np.ndarray  # float64, broadcast to shape
     alpha: float
     gain: float
+    current_decay: int | None = None
+    alpha_syn: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,7 +171,8 @@ def save_qgraph(qgraph: QGraph, path) -> None:
     for name, pop in qgraph.populations.items():
         for key in ("threshold", "bias", "scale"):
             arrays[f"pop/{name}/{key}"] = getattr(pop, key)
-        populations.append({"name": name, "shape": list(pop.shape), "kind": pop.kind, "decay": pop.decay, "alpha": pop.alpha, "gain": pop.gain})
+        populations.append({"name": name, "shape": list(pop.shape), "kind": pop.kind, "decay": pop.decay, "alpha": pop.alpha, "gain": pop.gain,
+                            "current_decay": pop.current_decay, "alpha_syn": pop.alpha_syn})
     projections = []
     for i, p in enumerate(qgraph.projections):
         doc = {f.name: getattr(p, f.name) for f in dataclasses.fields(p) if f.name not in _PROJECTION_ARRAYS}
@@ -188,7 +194,8 @@ def load_qgraph(path) -> QGraph:
     try:
         populations = {
             d["name"]: QPopulation(d["name"], tuple(d["shape"]), d["kind"], d["decay"], arrays[f"pop/{d['name']}/threshold"],
-                                   arrays[f"pop/{d['name']}/bias"], arrays[f"pop/{d['name']}/scale"], d["alpha"], d["gain"])
+                                   arrays[f"pop/{d['name']}/bias"], arrays[f"pop/{d['name']}/scale"], d["alpha"], d["gain"],
+                                   d.get("current_decay"), d.get("alpha_syn", 0.0))
             for d in document["populations"]}
         projections = tuple(
             Projection(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()},

@@ -8,7 +8,9 @@ when the target has no per-channel scales). Synapses store
 :math:`\mathrm{round}(M\theta)`, the bias :math:`\mathrm{round}(M g b)`, the decay the
 fixed-point :math:`\alpha`. M and e are as large as the formats allow: the largest
 weight fills the weight range, and M keeps the threshold, the bias and twice the largest
-membrane seen on the calibration inputs inside their registers. Dense (real-valued)
+membrane seen on the calibration inputs inside their registers. A CUBA layer's current
+register holds :math:`M g I` (the same units as the membrane, so the weights serve both)
+and its decay is the fixed-point :math:`\alpha_{syn}`; its peak counts in the headroom. Dense (real-valued)
 inputs become ``round(x * 2**m)`` in :data:`DENSE_INPUT_BITS` bits, and their
 projections shift by ``e - m``.
 """
@@ -72,6 +74,16 @@ def _decay(spec: NeuronSpec, alpha: float, name: str) -> int:
     raise QuantizationError(f"LIF {name!r}: a linear-leak target cannot represent alpha {alpha:g}; use a target with multiplicative or shift decay")
 
 
+def _current_decay(spec: NeuronSpec, pop: Population) -> int | None:
+    """The CUBA current's decay constant; None when the layer has no current memory."""
+    if not pop.alpha_syn:
+        return None
+    if not spec.synaptic_current:
+        raise QuantizationError(f"LIF {pop.name!r} has a synaptic current (alpha_syn {pop.alpha_syn:g}) but the target's neurons have none; "
+                                "use a target with neuron.synaptic_current = true")
+    return _decay(spec, pop.alpha_syn, f"{pop.name} (current)")
+
+
 def _dense_port(port: InputPort, values: np.ndarray) -> InputPort:
     if port.encoding == "spikes":
         return port
@@ -128,7 +140,7 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
     q_threshold = np.clip(np.rint(scale * threshold) - strict, 1, spec.threshold_max).astype(np.int64)
     q_bias = np.clip(np.rint(np.broadcast_to(pop.bias * pop.gain, shape) * np.broadcast_to(_channel_column(scale, shape), shape)), spec.bias_min, spec.bias_max)
     qpop = QPopulation(pop.name, shape, "lif", _decay(spec, pop.alpha, pop.name), column(q_threshold), q_bias.astype(np.int64),
-                       column(scale), pop.alpha, float(gain.max()))
+                       column(scale), pop.alpha, float(gain.max()), _current_decay(spec, pop), pop.alpha_syn)
     return qpop, quantized
 
 

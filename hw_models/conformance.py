@@ -32,6 +32,7 @@ BASE = NeuronSpec(
     max_spikes_per_step=1,
     synaptic_delay=0,
     per_channel_weight_scales=True,
+    synaptic_current=True,
 )
 """The neuron of the built-in generic-core target."""
 
@@ -211,6 +212,57 @@ _VECTORS = (
          [[1, -1], [1, -1]],
          [[6, -6], [7, -7]]),
 )
+
+
+CurrentStep = Callable[[NeuronSpec, int, np.ndarray, np.ndarray], Any]
+"""current_step(spec, current_decay, i, J) -> i_new: step 1b (the CUBA synaptic current) on int64 arrays."""
+
+
+@dataclass(frozen=True)
+class CurrentVector:
+    """A hand-derived case of step 1b: after step t the current is expected_i[t]."""
+
+    name: str
+    description: str
+    spec: NeuronSpec
+    current_decay: int
+    i0: tuple[int, ...]
+    inputs: tuple[tuple[int, ...], ...]
+    expected_i: tuple[tuple[int, ...], ...]
+
+
+def _current(name: str, description: str, overrides: dict[str, Any], decay: int, i0: Sequence[int], inputs: _Rows, expected: _Rows) -> CurrentVector:
+    return CurrentVector(name, description, dataclasses.replace(BASE, **overrides), decay, tuple(i0), _rows(inputs), _rows(expected))
+
+
+_CURRENT_VECTORS = (
+    _current("current_impulse_half", "the current leaks like the membrane: d = 2048, 101/2 truncates to 50",
+             {}, 2048, [0, 0], [[800, 101], [0, 0], [0, 0]], [[800, 101], [400, 50], [200, 25]]),
+    _current("current_accumulates", "d = 3686 (alpha_syn 0.9): 100, 89.99 -> 89 + 100, 170.08 -> 170 + 100",
+             {}, 3686, [0], [[100], [100], [100]], [[100], [189], [270]]),
+    _current("current_floor", "floor rounds a negative current down: R(-101/2) = -51",
+             {"rounding": "floor"}, 2048, [-101], [[0]], [[-51]]),
+    _current("current_saturates", "8-bit current without leak saturates at 127 and -128 and is never reset",
+             _SMALL, 4096, [120, -120], [[10, -10], [5, -5]], [[127, -128], [127, -128]]),
+    _current("current_wraps", "8-bit current under wrap: 120 + 10 = 130 wraps to -126",
+             {**_SMALL, "overflow": "wrap"}, 4096, [120], [[10]], [[-126]]),
+    _current("current_shift", "shift decay n = 1 with the minimum step: 3 -> 3 - 1 = 2, then 1 -> 0",
+             {"decay": "shift"}, 1, [3], [[0], [0]], [[2], [1]]),
+)
+
+
+def check_current_conformance(step: CurrentStep, vectors: Sequence[CurrentVector] | None = None) -> list[str]:
+    """Run a step-1b implementation through the current vectors; one description per failing vector."""
+    failures: list[str] = []
+    for vec in _CURRENT_VECTORS if vectors is None else vectors:
+        i = np.array(vec.i0, dtype=np.int64)
+        for t, (inputs, want) in enumerate(zip(vec.inputs, vec.expected_i)):
+            got = np.asarray(step(vec.spec, vec.current_decay, i.copy(), np.array(inputs, dtype=np.int64))).astype(np.int64)
+            if got.tolist() != list(want):
+                failures.append(f"{vec.name} step {t} ({vec.description}): i {i.tolist()}, J {list(inputs)}: current {got.tolist()}, expected {list(want)}")
+                break
+            i = np.array(want, dtype=np.int64)
+    return failures
 
 
 def load_vectors() -> list[ConformanceVector]:

@@ -6,7 +6,9 @@ the same spike counts for every neuron at every timestep and the same membrane a
 
 Float model approximated
 ------------------------
-V[k+1] = alpha*V[k] + g*J[k]; spike when V[k+1] >= 1; then V = 0. The gain g and the
+V[k+1] = alpha*V[k] + g*I[k+1]; spike when V[k+1] >= 1; then V = 0, with the input current
+I[k+1] = J[k] for a plain LIF, or I[k+1] = alpha_syn*I[k] + J[k] for a current-based
+(CUBA) LIF whose synaptic current decays by alpha_syn per step. The gain g and the
 threshold 1 are folded into the integer weights, bias and threshold by the quantizer
 (w_int ~ w*g*theta), so the integer neuron below has no separate gain.
 
@@ -30,6 +32,11 @@ The update, per neuron, per timestep, in this order
 ---------------------------------------------------
 1. Input. J = sum over incoming synapses of w*s, plus bias, accumulated exactly in int64
    with no saturation or wrap, so splitting a neuron's fan-in across cores cannot change J.
+1b. Synaptic current, only for a layer with a current decay (a CUBA layer; it needs
+   synaptic_current = true): a second state i, a signed state_bits integer that starts at 0
+   and is never reset, is leaked exactly as step 2 leaks v, with the layer's current decay
+   constant in place of its decay; then i = bound(i' + J) with bound the clip or wrap of
+   step 3; and J = i from here on. A layer without a current decay skips this step.
 2. Leak, giving v' from v:
    - multiplicative: v' = R(v*d / 2**D)   (d = 2**D keeps v; d = 0 gives v' = 0;
                      under floor, v = -1 stays -1 for every 0 < d < 2**D)
@@ -61,7 +68,8 @@ The generic-core choice
 -----------------------
 rounding toward zero, saturate, threshold compare >=, reset to zero, 1 spike per step,
 synaptic delay 0 (so it agrees step for step with the PyTorch model), multiplicative decay
-with 12 fraction bits, 8-bit weights, 24-bit membrane, per-channel weight scales allowed.
+with 12 fraction bits, 8-bit weights, 24-bit membrane, per-channel weight scales allowed,
+and a 24-bit synaptic current for CUBA layers (Loihi's compartment current u).
 """
 
 from __future__ import annotations
@@ -106,6 +114,7 @@ class NeuronSpec:
     max_spikes_per_step: int = bounded(1, 65535)
     synaptic_delay: int = bounded(0, 1)
     per_channel_weight_scales: bool
+    synaptic_current: bool
 
     def __post_init__(self) -> None:
         check_fields(self)

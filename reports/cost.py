@@ -28,7 +28,8 @@ the weight width: ``20 pJ * bits / 64`` with 32-bit (fp32) CNN weights and the t
 
 Memory: weights = synapses * (neuron.weight_bits + core.synapse_index_bits) (spike synapses
 stored expanded, plus dense-input synapses); neuron state = neurons * (neuron.state_bits +
-neuron.threshold_bits + neuron.bias_bits); routing = routing entries (one per source neuron
+neuron.threshold_bits + neuron.bias_bits), plus state_bits more per neuron of a CUBA layer
+(its synaptic current); routing = routing entries (one per source neuron
 and destination core) * core.routing_entry_bits.
 
 Per layer (one row per population, plus a row ``(spike inputs)`` for the packets and hops
@@ -60,7 +61,7 @@ Totals (``report.totals``, JSON ``totals``), one line per key: ``key`` [unit]: m
 - ``cores`` [cores]: cores used
 - ``chips`` [chips]: chips used
 - ``memory_weight_bits`` [bits]: synapse memory, synapses * (weight_bits + synapse_index_bits)
-- ``memory_state_bits`` [bits]: neuron state, neurons * (state_bits + threshold_bits + bias_bits)
+- ``memory_state_bits`` [bits]: neuron state, neurons * (state_bits + threshold_bits + bias_bits), + state_bits for a CUBA current
 - ``memory_routing_bits`` [bits]: routing entries * routing_entry_bits
 - ``memory_bits`` [bits]: sum of the three memory terms
 - ``spikes`` [spikes]: spikes emitted by all populations
@@ -305,7 +306,8 @@ def cost_report(program: Program, trace: Trace, *, target: Target | None = None)
                   **{key: per_core[key].sum() - layers[key].sum() for key in ("packets", "hops_ew", "hops_ns")}}
         layers = pd.concat([layers, pd.DataFrame([inputs])], ignore_index=True).fillna({c: 0 for c in layers.columns if c not in inputs})
     layers["memory_weight_bits"] = layers["synapses"] * bits_per_synapse
-    layers["memory_state_bits"] = layers["neurons"] * bits_per_neuron
+    cuba = [p.current_decay is not None for p in pops] + [False] * (len(layers) - len(pops))
+    layers["memory_state_bits"] = layers["neurons"] * (bits_per_neuron + np.where(cuba, neuron.state_bits, 0))
     layers["memory_routing_bits"] = layers.pop("routes") * core.routing_entry_bits
     layers["memory_bits"] = layers["memory_weight_bits"] + layers["memory_state_bits"] + layers["memory_routing_bits"]
     layers["rate"] = np.where(layers["neurons"] > 0, layers["spikes"] / np.maximum(layers["neurons"] * frames, 1), np.nan)

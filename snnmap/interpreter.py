@@ -36,7 +36,7 @@ def _tensor(array: np.ndarray | None) -> torch.Tensor | None:
 
 
 class _Evaluator:
-    """One timestep of every node; LIF membranes persist between calls."""
+    """One timestep of every node; LIF membranes (and CUBA currents) persist between calls."""
 
     def __init__(self, graph: Graph):
         self.graph = graph
@@ -44,6 +44,7 @@ class _Evaluator:
         self.inputs = {name: graph.inputs_of(name) for name in self.order}
         self.params = {name: {k: _tensor(v) for k, v in node.arrays().items()} for name, node in graph.nodes.items()}
         self.membrane: dict[str, torch.Tensor] = {}
+        self.current: dict[str, torch.Tensor] = {}
 
     def step(self, feeds: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         values: dict[str, torch.Tensor] = {}
@@ -72,6 +73,9 @@ class _Evaluator:
             case ir.Concat():
                 return torch.cat(args, dim=_batch_axis(node.axis))
             case ir.LIF():
+                if node.alpha_syn.any():
+                    i = self.current.get(name)
+                    x = self.current[name] = x if i is None else p["alpha_syn"] * i + x
                 v = self.membrane.get(name)
                 v = torch.zeros_like(x) if v is None else v
                 v = p["alpha"] * v + p["gain"] * x

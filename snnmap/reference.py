@@ -59,7 +59,9 @@ def _layer_current(network: SpikingGraph | QGraph, name: str, values: Mapping[st
 
 
 def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatRun:
-    """Run the lowered float network: ``V = alpha*V + gain*(J + bias)``, spike ``V >= theta``, reset to 0."""
+    """Run the lowered float network: ``I = alpha_syn*I + J + bias``, ``V = alpha*V + gain*I``,
+    spike ``V >= theta``, reset V to 0. The peak per channel covers V and, for a CUBA layer,
+    ``gain*I`` (the current register holds the same units)."""
     check_inputs(network.inputs, inputs)
     values = {k: torch.as_tensor(np.asarray(v, np.float64)) for k, v in inputs.items()}
     peak = {}
@@ -70,8 +72,14 @@ def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatR
             v = torch.zeros_like(current[0])
             spikes = torch.empty_like(current)
             largest = torch.zeros(pop.shape[0], dtype=torch.float64)
+            i = torch.zeros_like(v)
             for t in range(current.shape[0]):
-                state = pop.alpha * v + gain * current[t]
+                if pop.alpha_syn:
+                    i = pop.alpha_syn * i + current[t]
+                    largest = torch.maximum(largest, (gain * i).abs().transpose(0, 1).reshape(pop.shape[0], -1).amax(dim=1))
+                else:
+                    i = current[t]
+                state = pop.alpha * v + gain * i
                 largest = torch.maximum(largest, state.abs().transpose(0, 1).reshape(pop.shape[0], -1).amax(dim=1))
                 spikes[t] = (state >= threshold).to(torch.float64)
                 v = state * (1.0 - spikes[t])
@@ -88,25 +96,36 @@ def integer_step(spec: NeuronSpec, decay: int, threshold: torch.Tensor, v: torch
     return v, count
 
 
-def integer_update(spec: NeuronSpec, decay: int, threshold: torch.Tensor, v: torch.Tensor, current: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """:func:`integer_step` that also returns where ``v' + J`` left the state range (saturated or wrapped)."""
+def integer_leak(spec: NeuronSpec, decay: int, x: torch.Tensor) -> torch.Tensor:
+    """Step 2 of the NeuronSpec (the leak) on int64 tensors."""
     rounding = "trunc" if spec.rounding == "toward_zero" else "floor"
     match spec.decay:
         case "multiplicative":
-            leaked = torch.div(v * decay, spec.decay_one, rounding_mode=rounding)
+            return torch.div(x * decay, spec.decay_one, rounding_mode=rounding)
         case "shift":
-            step = torch.div(v, 2**decay, rounding_mode=rounding)
-            leaked = v - torch.where((step == 0) & (v != 0), torch.sign(v), step)
+            step = torch.div(x, 2**decay, rounding_mode=rounding)
+            return x - torch.where((step == 0) & (x != 0), torch.sign(x), step)
         case "linear":
-            leaked = v - torch.sign(v) * torch.clamp(v.abs(), max=decay)
-        case _:
-            leaked = v
-    u = leaked + current
+            return x - torch.sign(x) * torch.clamp(x.abs(), max=decay)
+    return x
+
+
+def integer_bound(spec: NeuronSpec, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Step 3's saturation or wrap; also returns where ``u`` left the state range."""
     outside = (u > spec.state_max) | (u < spec.state_min)
     if spec.overflow == "saturate":
-        u = torch.clamp(u, spec.state_min, spec.state_max)
-    else:
-        u = torch.remainder(u - spec.state_min, 2**spec.state_bits) + spec.state_min
+        return torch.clamp(u, spec.state_min, spec.state_max), outside
+    return torch.remainder(u - spec.state_min, 2**spec.state_bits) + spec.state_min, outside
+
+
+def integer_current(spec: NeuronSpec, current_decay: int, i: torch.Tensor, current: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Step 1b, the CUBA synaptic current: ``bound(leak(i) + J)`` and where it left the range."""
+    return integer_bound(spec, integer_leak(spec, current_decay, i) + current)
+
+
+def integer_update(spec: NeuronSpec, decay: int, threshold: torch.Tensor, v: torch.Tensor, current: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`integer_step` that also returns where ``v' + J`` left the state range (saturated or wrapped)."""
+    u, outside = integer_bound(spec, integer_leak(spec, decay, v) + current)
     strict = spec.threshold_compare == ">"
     fires = u > threshold if strict else u >= threshold
     if spec.max_spikes_per_step == 1:
@@ -142,11 +161,15 @@ def run_reference(network: QGraph, inputs: Mapping[str, np.ndarray]) -> IntegerR
     for name, pop in network.populations.items():
         threshold, bias = torch.from_numpy(pop.threshold), torch.from_numpy(pop.bias)
         current = _layer_current(network, name, values, projection_current) + bias
-        v = torch.zeros_like(current[0])
+        v = i = torch.zeros_like(current[0])
         counts = torch.empty_like(current)
         saturated[name] = 0
         for t in range(current.shape[0]):
-            v, counts[t], outside = integer_update(spec, pop.decay, threshold, v, current[t])
+            drive = current[t]
+            if pop.current_decay is not None:
+                i, clipped = integer_current(spec, pop.current_decay, i, drive)
+                drive, saturated[name] = i, saturated[name] + int(clipped.sum())
+            v, counts[t], outside = integer_update(spec, pop.decay, threshold, v, drive)
             saturated[name] += int(outside.sum())
         values[name], spikes[name], membrane[name] = counts.to(torch.float64), counts.numpy(), v.numpy()
     return IntegerRun({n: s.astype(spec.spike_dtype) for n, s in spikes.items()}, membrane, saturated)

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from snnmap.errors import SnnmapError
-from snnmap.hw_models.conformance import BASE, check_conformance, load_vectors
+from snnmap.hw_models.conformance import BASE, check_conformance, check_current_conformance, load_vectors
 from snnmap.hw_models.neuron import NeuronParams, NeuronSpec
 from snnmap.hw_models.target import load_target
 
@@ -26,24 +26,26 @@ def _sign(x: int) -> int:
     return (x > 0) - (x < 0)
 
 
+def oracle_leak(spec: NeuronSpec, decay: int, v: int) -> int:
+    """Step 2 of the docstring in exact Python integers."""
+    if spec.decay == "multiplicative":
+        return _round(Fraction(v * decay, 2**spec.decay_bits), spec.rounding)
+    if spec.decay == "shift":
+        dv = _round(Fraction(v, 2**decay), spec.rounding)
+        return v - (_sign(v) if dv == 0 and v != 0 else dv)
+    if spec.decay == "linear":
+        return v - _sign(v) * min(abs(v), decay)
+    return v
+
+
+def oracle_bound(spec: NeuronSpec, u: int) -> int:
+    lo, hi = spec.state_min, spec.state_max
+    return max(lo, min(hi, u)) if spec.overflow == "saturate" else (u - lo) % 2**spec.state_bits + lo
+
+
 def oracle_neuron(spec: NeuronSpec, p: NeuronParams, v: int, syn: int) -> tuple[int, int]:
     """One neuron, one step, in exact Python integers, following the docstring step by step."""
-    J = syn + p.bias
-    if spec.decay == "multiplicative":
-        v = _round(Fraction(v * p.decay, 2**spec.decay_bits), spec.rounding)
-    elif spec.decay == "shift":
-        dv = _round(Fraction(v, 2**p.decay), spec.rounding)
-        if dv == 0 and v != 0:
-            dv = _sign(v)
-        v = v - dv
-    elif spec.decay == "linear":
-        v = v - _sign(v) * min(abs(v), p.decay)
-    u = v + J
-    lo, hi = spec.state_min, spec.state_max
-    if spec.overflow == "saturate":
-        v = max(lo, min(hi, u))
-    else:
-        v = (u - lo) % 2**spec.state_bits + lo
+    v = oracle_bound(spec, oracle_leak(spec, p.decay, v) + syn + p.bias)
     fires = (lambda x: x >= p.threshold) if spec.threshold_compare == ">=" else (lambda x: x > p.threshold)
     k = 0
     while k < spec.max_spikes_per_step and fires(v - k * p.threshold):
@@ -51,6 +53,15 @@ def oracle_neuron(spec: NeuronSpec, p: NeuronParams, v: int, syn: int) -> tuple[
     if k:
         v = 0 if spec.reset == "zero" else v - k * p.threshold
     return v, k
+
+
+def oracle_current(spec: NeuronSpec, decay: int, i: np.ndarray, J: np.ndarray) -> list[int]:
+    """Step 1b: the CUBA current, leaked and bounded like the membrane."""
+    return [oracle_bound(spec, oracle_leak(spec, decay, int(a)) + int(b)) for a, b in zip(i, J)]
+
+
+def test_current_vectors_agree_with_the_oracle():
+    assert check_current_conformance(oracle_current) == []
 
 
 def oracle_step(spec: NeuronSpec, p: NeuronParams, v: np.ndarray, J: np.ndarray) -> tuple[list[int], list[int]]:
@@ -126,7 +137,7 @@ _specs = st.builds(
         weight_bits=min(8, sb), state_bits=sb, threshold_bits=sb, bias_bits=sb, decay=decay,
         decay_bits=db, rounding=rounding, overflow=overflow, threshold_compare=cmp,
         reset="subtract" if m > 1 else reset, max_spikes_per_step=m, synaptic_delay=0,
-        per_channel_weight_scales=True,
+        per_channel_weight_scales=True, synaptic_current=True,
     ),
     st.integers(4, 24), st.sampled_from(["floor", "toward_zero"]), st.sampled_from(["saturate", "wrap"]),
     st.sampled_from([">=", ">"]), st.sampled_from(["zero", "subtract"]), st.integers(1, 3),

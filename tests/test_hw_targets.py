@@ -237,6 +237,7 @@ _neuron_values = st.fixed_dictionaries(
         "max_spikes_per_step": st.integers(1, 65535),
         "synaptic_delay": st.integers(0, 1),
         "per_channel_weight_scales": st.booleans(),
+        "synaptic_current": st.booleans(),
     }
 )
 

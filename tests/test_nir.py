@@ -207,6 +207,46 @@ def test_v_leak_folds_into_the_bias_and_keeps_nirs_dynamics(tmp_path, rng, discr
         read_nir(write_raw(tmp_path / "conv2.nir", conv, conv_edges))
 
 
+@pytest.mark.parametrize("discretisation", ["euler", "exact"])
+def test_cubalif_with_a_synaptic_current_follows_nirs_dynamics_and_compiles_bit_exactly(tmp_path, rng, discretisation):
+    from snnmap.compilers.pipeline import compile_graph
+    from snnmap.hw_models import load_target
+    from snnmap.reference import run_reference
+    from snnmap.sim import simulate
+
+    n_in, n, steps, dt = 6, 4, 40, 1e-4
+    tau_syn, tau_mem, r, w_in = 5e-4, 1e-3, 4.0, 1.5
+    vec = lambda v: np.full(n, v, np.float32)  # noqa: E731
+    cuba = {"type": "CubaLIF", "tau_syn": vec(tau_syn), "tau_mem": vec(tau_mem), "r": vec(r), "v_leak": vec(0.0),
+            "v_threshold": vec(1.0), "w_in": vec(w_in)}
+    nodes, edges = mlp(rng, n_in, n, cuba)
+    graph = read_nir(write_raw(tmp_path / "cuba.nir", nodes, edges), discretisation=discretisation)
+    decay = (lambda tau: 1 - dt / tau) if discretisation == "euler" else (lambda tau: np.exp(-dt / tau))
+    assert graph.nodes["lif"].alpha_syn == f32(decay(tau_syn)) and graph.nodes["lif"].alpha == f32(decay(tau_mem))
+    x = (rng.random((steps, 2, n_in)) < 0.4).astype(np.float32)
+    fc = nodes["fc"]
+    i, v, expected = np.zeros((2, n)), np.zeros((2, n)), []
+    for t in range(steps):  # NIR's CubaLIF, each stage discretised on its own, the current first
+        i = decay(tau_syn) * i + (1 - decay(tau_syn)) * w_in * (x[t] @ fc["weight"].T + fc["bias"])
+        v = decay(tau_mem) * v + (1 - decay(tau_mem)) * r * i
+        expected.append(v >= 1.0)
+        v = np.where(expected[-1], 0.0, v)
+    spikes = run_graph(graph, {"input": x}).outputs["output"]
+    np.testing.assert_array_equal(spikes, np.array(expected, np.float32))
+    assert 0 < spikes.mean() < 1
+
+    compiled = compile_graph(graph, load_target("generic-core"), {"input": x})
+    assert compiled.qgraph.populations["lif"].current_decay == round(decay(tau_syn) * 4096)
+    fresh = {"input": (rng.random((steps, 3, n_in)) < 0.4).astype(np.float32)}
+    trace, ref = simulate(compiled.program, fresh), run_reference(compiled.qgraph, fresh)
+    assert ref.spikes["lif"].any()
+    np.testing.assert_array_equal(trace.spikes["lif"], ref.spikes["lif"])
+    np.testing.assert_array_equal(trace.membrane["lif"], ref.membrane["lif"])
+    write_nir(graph, tmp_path / "again.nir", discretisation=discretisation)
+    back = read_nir(tmp_path / "again.nir", discretisation=discretisation)
+    assert back.nodes["lif"] == graph.nodes["lif"] and back.nodes["fc"] == graph.nodes["fc"]
+
+
 def test_conv_int_and_tuple_fields_same_valid_padding_and_batch_axes(tmp_path, rng):
     w = rng.standard_normal((3, 2, 3, 3)).astype(np.float32)
     nodes = {
@@ -321,8 +361,8 @@ def _bad_files(tmp_path, rng):
     yield "v_leak", write_raw(tmp_path / "vl.nir", {**nodes, "lif": lif((4,), v_leak=np.full(4, 0.2)), "fc2": nodes["fc"]},
                               edges + [("input", "fc2"), ("fc2", "lif")]), "'lif'.*v_leak.*not fed by one layer"
     yield "euler alpha < 0", write_raw(tmp_path / "dt.nir", {**nodes, "lif": lif((4,), tau=5e-5)}, edges), "'lif'.*outside \\[0, 1\\]"
-    cuba = {"type": "CubaLIF", "tau_syn": np.full(4, 1e-3), "tau_mem": np.full(4, 1e-3), "r": np.ones(4), "v_leak": np.zeros(4), "v_threshold": np.ones(4)}
-    yield "synaptic memory", write_raw(tmp_path / "cu.nir", {**nodes, "lif": cuba}, edges), "'lif' \\(CubaLIF\\).*synaptic"
+    cuba = {"type": "CubaLIF", "tau_syn": np.full(4, 5e-5), "tau_mem": np.full(4, 1e-3), "r": np.ones(4), "v_leak": np.zeros(4), "v_threshold": np.ones(4)}
+    yield "euler alpha_syn < 0", write_raw(tmp_path / "cu.nir", {**nodes, "lif": cuba}, edges), "'lif' \\(CubaLIF\\).*alpha_syn .*outside"
     yield "no input shape", write_raw(tmp_path / "i.nir", {**nodes, "input": {"type": "Input"}}, edges), "'input'.*no shape"
     yield "missing field", write_raw(tmp_path / "m.nir", {**nodes, "fc": {"type": "Affine", "bias": np.zeros(4)}}, edges), "'fc' has no 'weight'"
 

@@ -130,6 +130,26 @@ def test_snntorch_synaptic_without_current_memory_is_a_lif(tmp_path, rng):
     np.testing.assert_array_equal(run_graph(graph, {"input": x}).outputs["output"], theirs)
 
 
+def test_snntorch_synaptic_with_current_memory_is_a_cuba_lif_and_compiles_bit_exactly(tmp_path, rng):
+    """Synaptic(alpha=0.7, beta=0.8) exports as a CubaLIF whose current decays by alpha; it
+    imports as snnTorch's syn = alpha*syn + x, mem = beta*mem + syn (unit gain) and runs
+    bit-exactly on generic-core's CUBA neurons."""
+    torch.manual_seed(2)
+    synaptic = snn.Synaptic(alpha=torch.full((5,), 0.7), beta=torch.full((5,), 0.8), threshold=torch.ones(5), init_hidden=True,
+                            reset_mechanism="zero")
+    net = torch.nn.Sequential(torch.nn.Linear(6, 5), synaptic, torch.nn.Linear(5, 3), leaky((3,), 0.6, output=True))
+    with torch.no_grad():
+        net[0].weight *= 2
+        net[2].weight *= 6
+    nir.write(str(tmp_path / "cuba.nir"), export_to_nir(net, torch.zeros(1, 6), ignore_dims=[0]))
+    graph = read_nir(tmp_path / "cuba.nir")
+    node = graph.nodes["1"]
+    assert (node.alpha_syn, node.alpha, node.gain) == (np.float32(0.7), np.float32(0.8), 1)
+    x = rng.random((T, 2, 6)).astype(np.float32)
+    assert run_graph(graph, {"input": x}).outputs["output"].any()
+    assert_bit_exact(graph, {"input": x}, {"input": rng.random((T, 3, 6)).astype(np.float32)})
+
+
 def test_snntorch_recurrent_leaky_is_refused_naming_the_cycle(tmp_path):
     net = torch.nn.Sequential(torch.nn.Linear(6, 5), snn.RLeaky(beta=torch.full((5,), 0.8), threshold=torch.ones(5), linear_features=5,
                                                                   init_hidden=True, reset_mechanism="zero"))

@@ -10,14 +10,14 @@ from hypothesis import strategies as st
 from snnmap.compilers.pipeline import compile_graph
 from snnmap.compilers.quantize import QuantizationWarning
 from snnmap.hw_models import load_target
-from snnmap.hw_models.conformance import check_conformance
+from snnmap.hw_models.conformance import check_conformance, check_current_conformance
 
 from snnmap import SnnmapError
 from snnmap.ir import nodes as ir
 from snnmap.ir.graph import Edge, Graph
-from snnmap.reference import integer_step, run_reference
+from snnmap.reference import integer_current, integer_step, run_reference
 from snnmap.sim import simulate
-from snnmap.sim.neuron import neuron_step
+from snnmap.sim.neuron import current_step, neuron_step
 
 SPEC_VARIANTS = [
     {},
@@ -52,12 +52,14 @@ def _lif(draw, shape):
     alpha = draw(st.sampled_from([0.0, 0.5, 0.9, 1.0]))
     gain = 1.0 if alpha == 1.0 else draw(st.sampled_from([1.0 - alpha, 1.0]))
     f = lambda v: np.asarray(v, np.float32)  # noqa: E731
-    return ir.LIF(alpha=f(alpha), gain=f(gain), v_threshold=f(draw(st.sampled_from([0.5, 1.0]))))
+    alpha_syn = draw(st.sampled_from([0.0, 0.0, 0.5, 0.8]))  # a CUBA current in half of the layers
+    return ir.LIF(alpha=f(alpha), gain=f(gain), v_threshold=f(draw(st.sampled_from([0.5, 1.0]))), alpha_syn=f(alpha_syn))
 
 
 @st.composite
 def random_networks(draw):
-    """Random graphs of conv, pooling (max/sum/avg), linear and concat between LIF layers."""
+    """Random graphs of conv, pooling (max/sum/avg), linear and concat between LIF layers
+    (plain and current-based)."""
     rng = np.random.default_rng(draw(st.integers(0, 2**31)))
     scale = draw(st.sampled_from([0.5, 1.5, 4.0]))
     w = lambda *shape: (rng.standard_normal(shape) * scale / np.sqrt(np.prod(shape[1:]))).astype(np.float32)  # noqa: E731
@@ -149,6 +151,16 @@ def test_both_implementations_pass_the_conformance_vectors():
 
     assert check_conformance(_as_numpy(reference_step)) == []
     assert check_conformance(_as_numpy(neuron_step)) == []
+
+
+def test_both_implementations_pass_the_current_vectors():
+    def reference_current(spec, decay, i, current):
+        return integer_current(spec, decay, torch.from_numpy(i), torch.from_numpy(current))[0].numpy()
+
+    assert check_current_conformance(reference_current) == []
+    assert check_current_conformance(current_step) == []
+    wrong = lambda spec, decay, i, current: current_step(spec, decay, i, current) + (i != 0)  # noqa: E731
+    assert len(check_current_conformance(wrong)) >= 4
 
 
 def test_paper_network_is_bit_exact_over_many_frames(paper_compiled, paper_frames):

@@ -22,8 +22,11 @@ LIF            LIF: ``tau dv/dt = (v_leak - v) + r I``; alpha = 1 - dt/tau (``eu
                constant input v_leak / r: it is folded into the bias of the one Affine,
                Linear or Conv that alone feeds the neuron (per channel for a conv).
 IF             LIF with alpha = 1, gain = dt r (``dv/dt = r I``)
-CubaLIF        LIF when its current has no memory (alpha_syn = 0: tau_syn = dt for euler,
-               0 for exact); gain = (1 - alpha_mem) r (1 - alpha_syn) w_in; v_leak as LIF
+CubaLIF        LIF with a synaptic current: ``tau_syn di/dt = -i + w_in I``, then the LIF
+               on i; each stage discretised as LIF's, current first (the new current
+               drives the membrane, as snnTorch's Synaptic): alpha_syn from tau_syn,
+               alpha from tau_mem, gain = (1 - alpha) r (1 - alpha_syn) w_in; tau_syn = dt
+               (euler) or 0 (exact) is a plain LIF; v_leak as LIF
 Threshold      LIF with alpha = 0, gain = 1 (it forgets every step)
 Scale          folded into the gain of the neurons it alone feeds, else a diagonal Linear
 NIRGraph       flattened: inner nodes are named ``outer.inner``
@@ -37,6 +40,8 @@ tau = dt, r = 1, v_leak = 0, v_threshold = 0.5, v_reset = 0 that reads spikes is
 membrane is 0 after every step) and imports as MaxPool2d; the Linear/Conv2d parts that
 :mod:`snnmap.frontends.nir_export` splits a Concat into merge back. A cycle (NIR's
 one-timestep delay), LI, I, CubaLI and Delay have no IR counterpart and are errors.
+Norse's LIFCell is a CubaLIF whose membrane reads the current of the step before; its
+export carries no such delay, so it imports with snnTorch's order (see the README).
 """
 
 from __future__ import annotations
@@ -490,7 +495,7 @@ class _Builder:
             return self._param(name, node, field, shape, lifted, default)
 
         zeros, ones = np.zeros(shape), np.ones(shape)
-        leak = zeros
+        leak = alpha_syn = zeros
         if kind == "LIF":
             alpha, leak = alpha_of(p("tau"), self.dt, self.discretisation), p("v_leak", 0.0)
             gain = (1 - alpha) * p("r")
@@ -498,9 +503,7 @@ class _Builder:
             alpha, gain = ones, self.dt * p("r")
         elif kind == "CubaLIF":
             alpha_syn = alpha_of(p("tau_syn"), self.dt, self.discretisation)
-            if not np.allclose(alpha_syn, 0, atol=1e-6):
-                raise NIRError(f"node {name!r} (CubaLIF): its synaptic current decays by {alpha_syn.max():.3g} per step; snnmap neurons have "
-                               "one state, so only tau_syn = dt (euler) or 0 (exact) maps exactly")
+            alpha_syn = np.where(np.abs(alpha_syn) <= 1e-6, 0.0, alpha_syn)
             alpha, leak = alpha_of(p("tau_mem"), self.dt, self.discretisation), p("v_leak", 0.0)
             gain = (1 - alpha) * p("r") * (1 - alpha_syn) * p("w_in", 1.0)
         else:
@@ -512,13 +515,14 @@ class _Builder:
             if np.any(gain[leak != 0] == 0):
                 raise NIRError(f"node {name!r} ({kind}): v_leak is not 0 where the input gain is 0; snnmap neurons rest at 0")
             drive = np.divide((1 - alpha) * leak, gain, out=np.zeros(shape), where=leak != 0)
-        if not np.all((alpha >= 0) & (alpha <= 1)):
-            raise NIRError(f"node {name!r} ({kind}): its time constant gives alpha {alpha.min():.3g}..{alpha.max():.3g}, outside [0, 1], "
-                           f"with dt={self.dt:g} ({self.discretisation}); pass a smaller dt or the exact discretisation")
+        for what, a in (("alpha", alpha), ("alpha_syn", alpha_syn)):
+            if not np.all((a >= 0) & (a <= 1)):
+                raise NIRError(f"node {name!r} ({kind}): its time constant gives {what} {a.min():.3g}..{a.max():.3g}, outside [0, 1], "
+                               f"with dt={self.dt:g} ({self.discretisation}); pass a smaller dt or the exact discretisation")
         threshold = p("threshold") if kind == "Threshold" else p("v_threshold")
         reset = zeros if kind == "Threshold" else p("v_reset", 0.0)
         return ir.LIF(_compact(alpha), _compact(gain), _compact(threshold), _compact(reset),
-                      _gain_mode(self.info.get("gain_modes", {}).get(name), alpha, gain)), drive
+                      _gain_mode(self.info.get("gain_modes", {}).get(name), alpha, gain), _compact(alpha_syn)), drive
 
     def _fold_drive(self, name: str, drive: np.ndarray, nodes: dict[str, ir.Node]) -> None:
         """Add a neuron's resting-potential input ``drive`` to the bias of the synaptic layer

@@ -211,10 +211,16 @@ def _split(graph: Graph, shapes, concat: str, layer: str, add) -> list[str]:
 
 def _neuron(name: str, node: ir.LIF, shape, dt: float, discretisation: Discretisation) -> NodeDict:
     full = {k: np.broadcast_to(np.asarray(v, np.float64), shape).copy() for k, v in node.arrays().items()}
-    alpha, gain = full["alpha"], full["gain"]
+    alpha, gain, alpha_syn = full["alpha"], full["gain"], full["alpha_syn"]
     reset = {"v_reset": full["v_reset"]} if np.any(full["v_reset"] != 0) else {}
     if np.any((alpha < 0) | (alpha > 1)):
         raise NIRError(f"LIF {name!r} has alpha outside [0, 1]; NIR's LIF cannot express it")
+    if np.any(alpha_syn != 0):
+        if np.any(alpha >= 1) or np.any((alpha_syn < 0) | (alpha_syn >= 1)):
+            raise NIRError(f"LIF {name!r}: a synaptic current needs alpha < 1 and alpha_syn in [0, 1) to be a NIR CubaLIF")
+        return {"type": "CubaLIF", "tau_syn": tau_of(alpha_syn, dt, discretisation), "tau_mem": tau_of(alpha, dt, discretisation),
+                "r": gain / ((1 - alpha) * (1 - alpha_syn)), "v_leak": np.zeros(shape), "v_threshold": full["v_threshold"],
+                "w_in": np.ones(shape), **reset}
     if np.all(alpha == 1):
         return {"type": "IF", "r": gain / dt, "v_threshold": full["v_threshold"], **reset}
     if np.any(alpha == 1):

@@ -12,7 +12,10 @@ Per-timestep semantics, with ``x`` the node's input at step k:
 - MaxPool2d / SumPool2d / AvgPool2d: max / sum / mean over each window (zero padding).
 - Flatten: merge axes ``start_dim..end_dim`` of the per-sample shape.
 - Concat: join the inputs along ``axis`` in port order.
-- LIF: ``v = alpha*v + gain*x; s = v >= v_threshold; v = v*(1-s) + v_reset*s``.
+- LIF: ``i = alpha_syn*i + x; v = alpha*v + gain*i; s = v >= v_threshold;
+  v = v*(1-s) + v_reset*s``. With ``alpha_syn = 0`` (the default) ``i = x``: the paper's
+  neuron; otherwise a current-based (CUBA) LIF whose synaptic current ``i`` (never reset)
+  decays by ``alpha_syn`` per step, as NIR's CubaLIF.
 - ReLU, Tanh: elementwise (the CNN twin).
 
 A node with several incoming edges on the same port receives their sum (NIR's fan-in).
@@ -158,7 +161,8 @@ class Concat(Node):
 class LIF(Node):
     """Discrete leaky integrate-and-fire; arrays are scalars or broadcast to the layer shape.
 
-    ``gain_mode`` records how ``gain`` was derived ("1-alpha", "1" or "custom").
+    ``gain_mode`` records how ``gain`` was derived ("1-alpha", "1" or "custom");
+    ``alpha_syn`` is the synaptic current's decay (0: no current state).
     """
 
     op: ClassVar[str] = "LIF"
@@ -167,6 +171,7 @@ class LIF(Node):
     v_threshold: np.ndarray
     v_reset: np.ndarray = field(default_factory=lambda: np.zeros((), np.float32))
     gain_mode: str = "custom"
+    alpha_syn: np.ndarray = field(default_factory=lambda: np.zeros((), np.float32))
 
 
 @dataclass(frozen=True, eq=False)

@@ -23,7 +23,7 @@ import numpy as np
 
 from snnmap.compilers.program import Program
 from snnmap.encoding import check_inputs, quantize_input
-from snnmap.sim.neuron import neuron_step
+from snnmap.sim.neuron import current_step, neuron_step
 
 COUNTERS = ("sops", "sops_nonzero", "updates_active", "updates_inactive", "packets", "hops_ew", "hops_ns", "macs", "cycles")
 
@@ -80,7 +80,7 @@ class _Machine:
             rows = program.core_of[pop.offset:pop.offset + d.weight.shape[0]]
             self.dense_macs.append(np.bincount(rows, minlength=self.cores) * d.weight.shape[1])
 
-    def step(self, t: int, spike_inputs: dict[str, np.ndarray], dense_inputs: dict[str, np.ndarray], state: dict[str, np.ndarray], out):
+    def step(self, t: int, spike_inputs: dict[str, np.ndarray], dense_inputs: dict[str, np.ndarray], state: dict, out):
         p, B, N, cores = self.p, self.batch, self.p.neurons, self.cores
         waves = len(p.populations) + 1
         work = np.zeros((waves, B, cores))  # busy ns per wave, sample and core
@@ -137,6 +137,8 @@ class _Machine:
             lo, hi = pop.offset, pop.offset + pop.size
             synaptic = np.rint(acc_view[:, lo:hi]).astype(np.int64) << pop.shift
             current = synaptic + dense_current[:, lo:hi] + p.bias[lo:hi]
+            if pop.current_decay is not None:
+                current = state[pop.name, "current"] = current_step(p.target.neuron, pop.current_decay, state[pop.name, "current"], current)
             v_before = state[pop.name]
             v, spikes = neuron_step(p.target.neuron, pop.decay, p.threshold[lo:hi], v_before, current)
             state[pop.name] = v
@@ -173,6 +175,7 @@ def simulate(program: Program, inputs: Mapping[str, np.ndarray]) -> Trace:
         core_packets=np.zeros((program.cores + 1, program.cores), np.int64),
     )
     state = {pop.name: np.zeros((batch, pop.size), np.int64) for pop in program.populations}
+    state.update({(pop.name, "current"): np.zeros((batch, pop.size), np.int64) for pop in program.populations if pop.current_decay is not None})
     for t in range(steps):
         spike_inputs = {n: quantized[n][t] for n, port in ports.items() if port.encoding == "spikes"}
         dense_inputs = {n: quantized[n][t] for n, port in ports.items() if port.encoding == "dense"}
