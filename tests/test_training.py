@@ -126,6 +126,8 @@ def test_run_metadata_and_whole_sequence_evaluation(data):
     assert again.mse == pytest.approx(result.evaluation.mse)
     assert result.evaluation.mse == pytest.approx(4 * result.evaluation.error_rate)
     assert result.evaluation.frames == sum(s.frames for s in test)
+    negative = np.concatenate([s.commands for s in test]) < 0
+    assert result.evaluation.baseline_mse == pytest.approx(4 * negative.mean()) and m["test"]["baseline_mse"] == result.evaluation.baseline_mse
     from snnmap.nn import run_sequence
 
     first = test[0]

@@ -1,7 +1,8 @@
 r"""Sweep summary: statistics per configuration, Welch's t-test, ops per frame, figures.
 
 Per configuration (the CNN; the SNN per gain and alpha) over its cross-validation runs:
-mean and sample standard deviation (``ddof=1``) of the test MSE, mean spurious / missed /
+mean and sample standard deviation (``ddof=1``) of the test MSE, the mean MSE of always
+driving forward on the same test frames (``baseline_mse``), mean spurious / missed /
 error rates, mean synaptic operations per frame (SOPs for the SNN, MACs for the CNN, FC2
 excluded) and FC2's MACs per frame. Per gain, the best alpha (lowest mean test MSE) is
 compared with the CNN by Welch's t-test,
@@ -53,8 +54,9 @@ def summary_table(runs: pd.DataFrame) -> pd.DataFrame:
         raise SnnmapError("the results table has no finished runs to summarise; run the sweep first")
     runs = runs.assign(gain=runs["gain"].fillna("").astype(str), alpha=runs["alpha"].astype(float).fillna(-1.0))
     grouped = runs.groupby(["model", "gain", "alpha"], sort=True)
+    means = [c for c in (*_MEANS, "baseline_mse") if c in runs.columns]  # baseline_mse: absent from older tables
     table = grouped.agg(runs=("test_mse", "size"), test_mse_mean=("test_mse", "mean"), test_mse_std=("test_mse", lambda x: x.std(ddof=1)),
-                        **{c: (c, "mean") for c in _MEANS}).reset_index()
+                        **{c: (c, "mean") for c in means}).reset_index()
     table["alpha"] = table["alpha"].where(table["alpha"] >= 0)
     cnn = table.loc[table["model"] == "lidar-cnn", "synaptic_ops_per_frame"]
     table["ops_ratio"] = (cnn.iloc[0] / table["synaptic_ops_per_frame"]).where(table["model"] == "lidar-snn") if len(cnn) else np.nan
@@ -150,6 +152,8 @@ def plot_loss(table: pd.DataFrame, path: Path) -> Path:
     figure = _figure(6.0, 4.0)
     ax = figure.add_subplot()
     _cnn_band(ax, table, "test_mse_mean", "test_mse_std")
+    if "baseline_mse" in table and table["baseline_mse"].notna().any():
+        ax.axhline(float(table["baseline_mse"].mean()), color="tab:red", ls="--", lw=1, label="always forward")
     for gain, snn in table[table["model"] == "lidar-snn"].groupby("gain"):
         ax.errorbar(snn["alpha"], snn["test_mse_mean"], yerr=snn["test_mse_std"].fillna(0), marker="o", capsize=3, label=f"SNN, gain {gain}")
     ax.set_xlabel("LIF membrane decay alpha")

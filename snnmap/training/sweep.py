@@ -89,7 +89,7 @@ def run_row(result: RunResult, model_file: str, trace_file: str) -> dict:
         "run_id": spec.run_id, "model": spec.model, "gain": spec.gain or "", "alpha": spec.alpha, "fold": spec.fold,
         "folds": spec.folds, "test_mse": ev.mse, "train_loss": result.metadata["train_loss"][-1],
         "error_rate": ev.error_rate, "spurious_rate": ev.spurious_rate, "missed_rate": ev.missed_rate,
-        "test_frames": ev.frames, "synaptic_ops_per_frame": synaptic, "fc2_macs_per_frame": ev.ops["fc2"]["per_frame"],
+        "test_frames": ev.frames, "baseline_mse": ev.baseline_mse, "synaptic_ops_per_frame": synaptic, "fc2_macs_per_frame": ev.ops["fc2"]["per_frame"],
         "elapsed_s": result.metadata["elapsed_s"], "device": result.metadata["settings"]["device"],
         "model_file": model_file, "trace_file": trace_file,
     }

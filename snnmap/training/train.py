@@ -41,7 +41,9 @@ sequences at once, zero-padded at the end and masked, which leaves a causal netw
 outputs unchanged) and reports the MSE pooled over all test frames and both channels.
 For the SNN every error is a wrong spike, so MSE = 4 x error rate; errors split into
 *spurious* spikes (spike where the label is -1) and *missed* spikes (none where it is +1);
-for the CNN the same counts use the sign of its output.
+for the CNN the same counts use the sign of its output. ``baseline_mse`` is the MSE of
+always driving forward, (+1, +1), on the same frames: a model below it has learnt
+something beyond the commands' ~90 % prior.
 
 Determinism: the weights come from ``build_model(seed=seed)`` and the window order from
 ``numpy.random.SeedSequence([seed, fold])``; on CPU with a fixed thread count two runs
@@ -149,6 +151,7 @@ class Evaluation:
     spurious_rate: float
     missed_rate: float
     ops: dict[str, dict]
+    baseline_mse: float
     outputs: dict[str, np.ndarray] = field(repr=False)
     labels: dict[str, np.ndarray] = field(repr=False)
 
@@ -157,7 +160,7 @@ class Evaluation:
         return self.spurious_rate + self.missed_rate
 
     def metrics(self) -> dict:
-        keys = ("mse", "frames", "per_sequence", "spurious_rate", "missed_rate", "error_rate", "ops")
+        keys = ("mse", "frames", "per_sequence", "spurious_rate", "missed_rate", "error_rate", "ops", "baseline_mse")
         return {k: getattr(self, k) for k in keys}
 
 
@@ -210,10 +213,11 @@ def evaluate(model: nn.Module, series: list[Series], device: torch.device | str 
     reset_state(model)
     snn = isinstance(model, LidarSNN)
     commands = model.command(outputs).numpy()
-    per_sequence, outs, squared, spurious, missed = {}, {}, 0.0, 0, 0
+    per_sequence, outs, squared, spurious, missed, baseline = {}, {}, 0.0, 0, 0, 0.0
     for b, s in enumerate(series):
         command, label = commands[: s.frames, b], s.commands.astype(np.float32)
         error = (command - label) ** 2
+        baseline += float(((1.0 - label) ** 2).sum())
         per_sequence[s.name] = float(error.mean())
         squared += float(error.sum())
         positive = command > 0
@@ -221,7 +225,8 @@ def evaluate(model: nn.Module, series: list[Series], device: torch.device | str 
         missed += int((~positive & (label > 0)).sum())
         outs[s.name] = command.astype(np.int8 if snn else np.float32)
     cells = 2 * int(lengths.sum())
-    return Evaluation(squared / cells, int(lengths.sum()), per_sequence, spurious / cells, missed / cells, counter.per_frame(dense=not snn), outs, {s.name: s.commands for s in series})
+    return Evaluation(squared / cells, int(lengths.sum()), per_sequence, spurious / cells, missed / cells, counter.per_frame(dense=not snn),
+                      baseline / cells, outs, {s.name: s.commands for s in series})
 
 
 def _initialise(model: nn.Module, train: list[Series], scaler: Standardizer, settings: TrainSettings, rng: np.random.Generator, device: torch.device) -> dict[str, float]:
