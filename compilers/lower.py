@@ -1,7 +1,8 @@
 """Lowering: float IR Graph -> SpikingGraph (populations fed by projections).
 
 Every LIF becomes a population fed by the weight layers (Conv2d, Linear, SumPool2d,
-AvgPool2d) that sum into it; a MaxPool2d on spikes becomes a population of OR neurons
+AvgPool2d) that sum into it, and by a Linear or Conv2d on its own spikes through a
+recurrent edge (a projection with delay 1); a MaxPool2d on spikes becomes a population of OR neurons
 (unit weights, threshold 1, alpha 0: on binary input, ``sum >= 1`` is the max); Flatten
 and Concat become index maps inside the projections. What hardware cannot run is an
 error naming the node.
@@ -9,6 +10,7 @@ error naming the node.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
@@ -125,6 +127,14 @@ class _Lowering:
         self.populations[name] = Population(name, shape, "lif", float(alphas[0]), _full(node.gain, shape), _full(node.v_threshold, shape), bias,
                                             float(current_alphas[0]))
         self._add_source(name)
+        for src in self.graph.delayed_inputs_of(name):
+            op = self.graph.nodes[src]
+            if not isinstance(op, (ir.Conv2d, ir.Linear)) or self.graph.inputs_of(src) != [[name]]:
+                raise LoweringError(f"recurrent edge {src} -> {name}: only a Linear or Conv2d that reads {name!r} itself may feed it back "
+                                    "(self-recurrence); longer cycles are not supported")
+            first = len(self.projections)
+            bias += self._weight_op(src, op, name)  # in place: the population holds this array
+            self.projections[first:] = [dataclasses.replace(p, delay=1) for p in self.projections[first:]]
 
     def _maxpool(self, name: str, node: ir.MaxPool2d) -> None:
         (src,) = self._single_source(name)

@@ -10,6 +10,9 @@ that reindexing as ``src_index``. A projection's input is
   ``conv2d(x, W, stride, padding, dilation, groups)``;
 - ``sumpool``: ``x = src[src_index]``, then ``W * sum over each window`` (W a scalar).
 
+A projection with ``delay`` 1 is recurrent: it reads its source's spikes of the previous
+step (only a population's projection onto itself is delayed).
+
 In the :class:`SpikingGraph` weights are floats and a population's input current is
 ``J = sum of its projections + bias``. In the :class:`QGraph` they are integers and a
 projection contributes ``acc * 2**shift`` (``floor(acc / 2**-shift)`` for a negative shift,
@@ -73,10 +76,10 @@ class Projection:
     groups: int = 1
     kernel_size: tuple[int, int] = (1, 1)
     shift: int = 0
+    delay: int = 0
 
     def with_weight(self, weight: np.ndarray, shift: int) -> Projection:
-        return Projection(self.name, self.layer, self.src, self.dst, self.op, weight, self.src_index,
-                          self.stride, self.padding, self.dilation, self.groups, self.kernel_size, shift)
+        return dataclasses.replace(self, weight=weight, shift=shift)
 
 
 @dataclass(frozen=True, eq=False)

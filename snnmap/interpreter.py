@@ -42,6 +42,8 @@ class _Evaluator:
         self.graph = graph
         self.order = graph.topological_order()
         self.inputs = {name: graph.inputs_of(name) for name in self.order}
+        self.delayed = {name: graph.delayed_inputs_of(name) for name in self.order}
+        self.previous: dict[str, torch.Tensor] = {}  # last step's values of recurrent sources
         self.params = {name: {k: _tensor(v) for k, v in node.arrays().items()} for name, node in graph.nodes.items()}
         self.membrane: dict[str, torch.Tensor] = {}
         self.current: dict[str, torch.Tensor] = {}
@@ -51,7 +53,11 @@ class _Evaluator:
         for name in self.order:
             node = self.graph.nodes[name]
             args = [_sum(values[s] for s in sources) for sources in self.inputs[name]]
+            recurrent = [self.previous[s] for s in self.delayed[name] if s in self.previous]
+            if recurrent:
+                args[0] = _sum([args[0], *recurrent])
             values[name] = feeds[name] if isinstance(node, ir.Input) else self._apply(name, node, args)
+        self.previous = {s: values[s] for sources in self.delayed.values() for s in sources}
         return values
 
     def _apply(self, name: str, node: ir.Node, args: list[torch.Tensor]) -> torch.Tensor:

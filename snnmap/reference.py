@@ -46,16 +46,29 @@ class FloatRun:
 
 
 def _layer_current(network: SpikingGraph | QGraph, name: str, values: Mapping[str, torch.Tensor], contribution) -> torch.Tensor:
-    """Input current ``[T, B, *shape]`` of population ``name`` for every step at once
-    (zero synaptic delay and a feed-forward graph make layer-major evaluation exact)."""
+    """Same-step input current ``[T, B, *shape]`` of population ``name`` for every step at
+    once (zero synaptic delay and a feed-forward graph make layer-major evaluation exact;
+    recurrent projections are added step by step, see :func:`_recurrent`)."""
     shape = network.populations[name].shape
     steps, batch = next(iter(values.values())).shape[:2]
     total = None
     for p in network.into(name):
+        if p.delay:
+            continue
         x = values[p.src].reshape(steps * batch, *network.source_shape(p.src))
         part = contribution(p, x, shape)
         total = part if total is None else total + part
     return total.reshape(steps, batch, *shape)
+
+
+def _recurrent(network: SpikingGraph | QGraph, name: str, contribution):
+    """``previous spikes [B, *shape] -> their current into the next step`` for a population's
+    recurrent projections (onto itself), or None without any."""
+    shape = network.populations[name].shape
+    loops = [p for p in network.into(name) if p.delay]
+    if not loops:
+        return None
+    return lambda spikes: sum(contribution(p, spikes, shape) for p in loops)
 
 
 def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatRun:
@@ -69,16 +82,18 @@ def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatR
         for name, pop in network.populations.items():
             gain, threshold, bias = (torch.from_numpy(a) for a in (pop.gain, pop.v_threshold, pop.bias))
             current = _layer_current(network, name, values, apply_projection) + bias
+            recurrent = _recurrent(network, name, apply_projection)
             v = torch.zeros_like(current[0])
             spikes = torch.empty_like(current)
             largest = torch.zeros(pop.shape[0], dtype=torch.float64)
             i = torch.zeros_like(v)
             for t in range(current.shape[0]):
+                drive = current[t] if recurrent is None or t == 0 else current[t] + recurrent(spikes[t - 1])
                 if pop.alpha_syn:
-                    i = pop.alpha_syn * i + current[t]
+                    i = pop.alpha_syn * i + drive
                     largest = torch.maximum(largest, (gain * i).abs().transpose(0, 1).reshape(pop.shape[0], -1).amax(dim=1))
                 else:
-                    i = current[t]
+                    i = drive
                 state = pop.alpha * v + gain * i
                 largest = torch.maximum(largest, state.abs().transpose(0, 1).reshape(pop.shape[0], -1).amax(dim=1))
                 spikes[t] = (state >= threshold).to(torch.float64)
@@ -161,11 +176,12 @@ def run_reference(network: QGraph, inputs: Mapping[str, np.ndarray]) -> IntegerR
     for name, pop in network.populations.items():
         threshold, bias = torch.from_numpy(pop.threshold), torch.from_numpy(pop.bias)
         current = _layer_current(network, name, values, projection_current) + bias
+        recurrent = _recurrent(network, name, projection_current)
         v = i = torch.zeros_like(current[0])
         counts = torch.empty_like(current)
         saturated[name] = 0
         for t in range(current.shape[0]):
-            drive = current[t]
+            drive = current[t] if recurrent is None or t == 0 else current[t] + recurrent(counts[t - 1].to(torch.float64))
             if pop.current_decay is not None:
                 i, clipped = integer_current(spec, pop.current_decay, i, drive)
                 drive, saturated[name] = i, saturated[name] + int(clipped.sum())

@@ -86,6 +86,11 @@ def _variants():
     edges = [Edge("x", "c1"), Edge("c1", "l1"), Edge("x", "c2"), Edge("c2", "l2"), Edge("l1", "sum"), Edge("sum", "l3"),
              Edge("l3", "cat", 0), Edge("l2", "cat", 1)]
     yield "channel concat into a conv, sum pool", Graph(nodes, edges + [Edge("cat", "c3"), Edge("c3", "l4"), Edge("l4", "output")])
+    nodes = {"x": ir.Input((5,)), "fc": ir.Linear(w(4, 5), w(4)), "l1": lif(0.8, 1.0, alpha_syn=f32(0.6)), "rec": ir.Linear(w(4, 4), w(4)),
+             "l2": lif(0.5, 1.0), "fc2": ir.Linear(w(3, 4)), "l3": lif(0.9, 0.5, alpha_syn=rng.random(3).astype(np.float32)), "output": ir.Output()}
+    edges = [Edge("x", "fc"), Edge("fc", "l1"), Edge("l1", "rec"), Edge("rec", "l1", delay=1), Edge("l1", "fc2"), Edge("fc2", "l3"),
+             Edge("l3", "output")]
+    yield "recurrent CUBA layer, per-neuron current decay", Graph({k: v for k, v in nodes.items() if k != "l2"}, edges)
 
 
 @pytest.mark.parametrize("label, graph", list(_variants()), ids=lambda v: v if isinstance(v, str) else "")
@@ -356,8 +361,8 @@ def _bad_files(tmp_path, rng):
     yield "parameter shape", write_raw(tmp_path / "p.nir", {**nodes, "lif": lif((3,))}, edges), "'lif'.*tau has shape"
     yield "unknown type", write_raw(tmp_path / "u.nir", {**nodes, "fc": {"type": "Fancy"}}, edges), "'fc'.*'Fancy' is not supported"
     yield "LI", write_raw(tmp_path / "li.nir", {**nodes, "lif": {"type": "LI", "tau": np.ones(4), "r": np.ones(4), "v_leak": np.zeros(4)}}, edges), "'lif' \\(LI\\)"
-    yield "cycle", write_raw(tmp_path / "cy.nir", {**nodes, "rec": {"type": "Linear", "weight": np.eye(4, dtype=np.float32)}},
-                             edges + [("lif", "rec"), ("rec", "lif")]), "cycle .*lif.*rec.*recurrent"
+    yield "cycle off a neuron", write_raw(tmp_path / "cy.nir", {**nodes, "rec": {"type": "Linear", "weight": np.eye(4, 6, dtype=np.float32)}},
+                                          edges + [("fc", "rec"), ("rec", "fc")]), "cycle through rec -> fc: .*'fc' \\(Affine\\) is not one"
     yield "v_leak", write_raw(tmp_path / "vl.nir", {**nodes, "lif": lif((4,), v_leak=np.full(4, 0.2)), "fc2": nodes["fc"]},
                               edges + [("input", "fc2"), ("fc2", "lif")]), "'lif'.*v_leak.*not fed by one layer"
     yield "euler alpha < 0", write_raw(tmp_path / "dt.nir", {**nodes, "lif": lif((4,), tau=5e-5)}, edges), "'lif'.*outside \\[0, 1\\]"

@@ -150,12 +150,31 @@ def test_snntorch_synaptic_with_current_memory_is_a_cuba_lif_and_compiles_bit_ex
     assert_bit_exact(graph, {"input": x}, {"input": rng.random((T, 3, 6)).astype(np.float32)})
 
 
-def test_snntorch_recurrent_leaky_is_refused_naming_the_cycle(tmp_path):
-    net = torch.nn.Sequential(torch.nn.Linear(6, 5), snn.RLeaky(beta=torch.full((5,), 0.8), threshold=torch.ones(5), linear_features=5,
-                                                                  init_hidden=True, reset_mechanism="zero"))
+def test_snntorch_recurrent_leaky_imports_its_cycle_as_a_delay_and_compiles_bit_exactly(tmp_path, rng):
+    """RLeaky's cycle lif -> w_rec -> lif becomes a recurrent edge into the LIF: the LIF
+    reads W_rec s[k-1]. Checked against that recurrence written out (snnTorch's own RLeaky
+    "zero" reset also zeroes the input of the step after a spike, which NIR cannot express)."""
+    torch.manual_seed(3)
+    rleaky = snn.RLeaky(beta=torch.full((5,), 0.8), threshold=torch.ones(5), linear_features=5, init_hidden=True, reset_mechanism="zero")
+    net = torch.nn.Sequential(torch.nn.Linear(6, 5), rleaky)
+    with torch.no_grad():
+        net[0].weight *= 3
+        rleaky.recurrent.weight *= 2
     nir.write(str(tmp_path / "rec.nir"), export_to_nir(net, torch.zeros(1, 6), ignore_dims=[0]))
-    with pytest.raises(NIRError, match=r"cycle 1\.lif -> 1\.w_rec -> 1\.lif.*not supported"):
-        read_nir(tmp_path / "rec.nir")
+    graph = read_nir(tmp_path / "rec.nir")
+    assert [(e.src, e.dst) for e in graph.edges if e.delay] == [("1.w_rec", "1.lif")]
+    x = rng.random((T, 2, 6)).astype(np.float32)
+    fc, rec = (m.weight.detach().numpy().astype(np.float64) for m in (net[0], rleaky.recurrent))
+    bias = net[0].bias.detach().numpy() + rleaky.recurrent.bias.detach().numpy()
+    v, s, expected = np.zeros((2, 5)), np.zeros((2, 5)), []
+    for t in range(T):
+        v = 0.8 * v + x[t] @ fc.T + s @ rec.T + bias
+        s = (v >= 1.0).astype(np.float64)
+        v, expected = v * (1 - s), [*expected, s]
+    ours = run_graph(graph, {"input": x}).outputs["output"]
+    assert 0 < ours.mean() < 1
+    np.testing.assert_array_equal(ours, np.array(expected, np.float32))
+    assert_bit_exact(graph, {"input": x}, {"input": rng.random((T, 3, 6)).astype(np.float32)})
 
 
 def test_snnmap_export_runs_in_snntorch(rng):

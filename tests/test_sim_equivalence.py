@@ -4,6 +4,7 @@ import dataclasses
 import warnings
 
 import numpy as np
+import pytest
 import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -59,7 +60,7 @@ def _lif(draw, shape):
 @st.composite
 def random_networks(draw):
     """Random graphs of conv, pooling (max/sum/avg), linear and concat between LIF layers
-    (plain and current-based)."""
+    (plain and current-based, some with recurrent conv or linear weights onto themselves)."""
     rng = np.random.default_rng(draw(st.integers(0, 2**31)))
     scale = draw(st.sampled_from([0.5, 1.5, 4.0]))
     w = lambda *shape: (rng.standard_normal(shape) * scale / np.sqrt(np.prod(shape[1:]))).astype(np.float32)  # noqa: E731
@@ -76,6 +77,9 @@ def random_networks(draw):
         side = (shape[1] - 1) // stride + 1
         nodes[f"lif{i}"] = _lif(draw, None)
         edges += [Edge(last, f"conv{i}"), Edge(f"conv{i}", f"lif{i}")]
+        if draw(st.booleans()):  # a recurrent conv on the layer's own spikes
+            nodes[f"rec{i}"] = ir.Conv2d(w(out, out, 3, 3), None, 1, 1)
+            edges += [Edge(f"lif{i}", f"rec{i}"), Edge(f"rec{i}", f"lif{i}", delay=1)]
         last, shape = f"lif{i}", (out, side, side)
         if side >= 2 and draw(st.booleans()):
             kind = draw(st.sampled_from(["max", "sum", "avg"]))
@@ -105,6 +109,9 @@ def random_networks(draw):
     nodes["fc_lif"] = _lif(draw, None)
     nodes["out"] = ir.Output()
     edges += [Edge(head, "fc"), Edge("fc", "fc_lif"), Edge("fc_lif", "out")]
+    if draw(st.booleans()):  # an all-to-all recurrent Linear with a bias
+        nodes["fc_rec"] = ir.Linear(w(outputs, outputs), w(outputs))
+        edges += [Edge("fc_lif", "fc_rec"), Edge("fc_rec", "fc_lif", delay=1)]
     graph = Graph(nodes, edges)
     steps, batch = 6, draw(st.integers(1, 2))
     inputs = {"image": (rng.random((steps, batch, channels, size, size)) < 0.4).astype(np.float32)}
@@ -168,3 +175,57 @@ def test_paper_network_is_bit_exact_over_many_frames(paper_compiled, paper_frame
     trace, ref = assert_bit_exact(compiled.program, compiled.qgraph, paper_frames)
     assert all(ref.spikes[name].any() for name in ref.spikes), "every layer should fire"
     assert trace.counters["sops"].sum() > 0
+
+
+def _dyadic_recurrent_graph(rng):
+    """Recurrent and CUBA layers with weights in quarters, so float32 and float64 agree exactly."""
+    q = lambda *shape: (rng.integers(-6, 7, shape) / 4).astype(np.float32)  # noqa: E731
+    f = lambda v: np.asarray(v, np.float32)  # noqa: E731
+    nodes = {"x": ir.Input((2, 5, 5)), "conv": ir.Conv2d(q(3, 2, 3, 3), q(3), 1, 1), "l1": ir.LIF(f(0.5), f(1.0), f(1.0), alpha_syn=f(0.5)),
+             "rc": ir.Conv2d(q(3, 3, 3, 3), None, 1, 1), "flat": ir.Flatten(), "fc": ir.Linear(q(4, 75), q(4)),
+             "l2": ir.LIF(f(0.75), f(1.0), f(1.0)), "rec": ir.Linear(q(4, 4), q(4)), "out": ir.Output()}
+    edges = [Edge("x", "conv"), Edge("conv", "l1"), Edge("l1", "rc"), Edge("rc", "l1", delay=1), Edge("l1", "flat"), Edge("flat", "fc"),
+             Edge("fc", "l2"), Edge("l2", "rec"), Edge("rec", "l2", delay=1), Edge("l2", "out")]
+    return Graph(nodes, edges)
+
+
+def test_recurrent_and_cuba_layers_lower_exactly_and_run_bit_exactly(rng):
+    from snnmap.compilers.lower import lower
+    from snnmap.interpreter import run_graph
+    from snnmap.reference import run_float
+
+    graph = _dyadic_recurrent_graph(rng)
+    x = (rng.random((16, 3, 2, 5, 5)) < 0.5).astype(np.float32)
+    ours = run_graph(graph, {"x": x}, record=["l1", "l2"]).recorded
+    lowered = lower(graph)
+    assert {p.name: p.delay for p in lowered.projections} == {"conv": 0, "rc": 1, "fc": 0, "rec": 1}
+    theirs = run_float(lowered, {"x": x}).spikes
+    for name in ("l1", "l2"):
+        assert 0 < ours[name].mean() < 1
+        np.testing.assert_array_equal(ours[name], theirs[name], err_msg=name)
+    compiled = compile_graph(graph, tiny_target(8, 4000), {"x": x})
+    assert compiled.program.cores > 2
+    fresh = {"x": (rng.random((12, 2, 2, 5, 5)) < 0.5).astype(np.float32)}
+    trace, ref = assert_bit_exact(compiled.program, compiled.qgraph, fresh)
+    assert ref.spikes["l2"].any()
+    from snnmap.reports.counting import sops_from_spikes
+
+    assert trace.counters["sops"].sum() == sops_from_spikes(compiled.qgraph, ref.spikes, fresh)[0]  # recurrent SOPs counted once per spike
+
+
+def test_cycles_need_a_delay_and_only_self_recurrence_lowers(rng, tmp_path):
+    from snnmap.compilers.lower import LoweringError, lower
+    from snnmap.ir.serialize import load_graph, save_graph
+
+    graph = _dyadic_recurrent_graph(rng)
+    save_graph(graph, tmp_path / "g")
+    assert load_graph(tmp_path / "g") == graph
+    undelayed = Graph(graph.nodes, [Edge(e.src, e.dst, e.port) for e in graph.edges])
+    with pytest.raises(SnnmapError, match="cycle through .* without a delay"):
+        undelayed.shapes()
+    mismatched = Graph(graph.nodes, [e for e in graph.edges if e.dst != "l1" or not e.delay] + [Edge("rc", "l2", delay=1)])
+    with pytest.raises(SnnmapError, match="recurrent edge rc -> l2: .* must match"):
+        mismatched.shapes()
+    feedback = Graph({**graph.nodes, "fb": ir.Linear(np.full((4, 4), 0.25, np.float32))}, [*graph.edges, Edge("fc", "fb"), Edge("fb", "l2", delay=1)])
+    with pytest.raises(LoweringError, match="recurrent edge fb -> l2: only a Linear or Conv2d that reads 'l2' itself"):
+        lower(feedback)

@@ -38,8 +38,10 @@ they differ only where ``v`` equals the threshold exactly. SumPool2d into a LIF 
 tau = dt, r = 1, v_leak = 0, v_threshold = 0.5, v_reset = 0 that reads spikes is a max pool
 (under both discretisations the window sum, an integer, fires iff it is >= 1, and the
 membrane is 0 after every step) and imports as MaxPool2d; the Linear/Conv2d parts that
-:mod:`snnmap.frontends.nir_export` splits a Concat into merge back. A cycle (NIR's
-one-timestep delay), LI, I, CubaLI and Delay have no IR counterpart and are errors.
+:mod:`snnmap.frontends.nir_export` splits a Concat into merge back. A cycle is NIR's
+one-timestep delay: searching depth-first from the inputs, each edge that closes a cycle
+becomes a recurrent edge (``Edge.delay = 1``); it must enter a neuron. LI, I, CubaLI and
+Delay have no IR counterpart and are errors.
 Norse's LIFCell is a CubaLIF whose membrane reads the current of the step before; its
 export carries no such delay, so it imports with snnTorch's order (see the README).
 """
@@ -325,6 +327,7 @@ class _Builder:
         if len(set(edges)) != len(edges):
             warnings.warn("the NIR graph repeats edges; each is kept once", stacklevel=4)
         self.edges: list[tuple[str, str, int]] = [(a, b, 0) for a, b in dict.fromkeys(edges)]
+        self.delayed: set[tuple[str, str]] = set()  # recurrent edges (src, dst): the one-step delay of a cycle
         for name in [k for k, v in nodes.items() if v["type"] == "_pass"]:
             self._bypass(name)
         for name, node in nodes.items():
@@ -333,31 +336,66 @@ class _Builder:
                 raise NIRError(f"node {name!r} ({kind}) is not supported: {UNSUPPORTED[kind]}")
             if kind not in SUPPORTED:
                 raise NIRError(f"node {name!r}: NIR type {kind!r} is not supported; supported: {', '.join(SUPPORTED[:-1])}")
+        self._mark_cycles()
         self.order()
 
     def src(self, name: str) -> list[str]:
-        return [a for a, b, _ in self.edges if b == name]
+        """Same-step sources of ``name`` (recurrent edges excluded)."""
+        return [a for a, b, _ in self.edges if b == name and (a, b) not in self.delayed]
 
     def dst(self, name: str) -> list[str]:
-        return [b for a, b, _ in self.edges if a == name]
+        """Same-step consumers of ``name`` (recurrent edges excluded)."""
+        return [b for a, b, _ in self.edges if a == name and (a, b) not in self.delayed]
+
+    def _mark_cycles(self) -> None:
+        """NIR reads a cycle as a one-timestep delay: depth-first from the inputs (file
+        order), every edge back onto the current path closes a cycle and becomes a
+        recurrent edge. It must enter a neuron, where snnmap sums the delayed input."""
+        consumers: dict[str, list[str]] = {}
+        for a, b, _ in self.edges:
+            consumers.setdefault(a, []).append(b)
+        state: dict[str, int] = {}  # 1: on the path, 2: done
+        roots = [n for n, v in self.nodes.items() if v["type"] == "Input"] + list(self.nodes)
+        for root in roots:
+            if root in state:
+                continue
+            state[root], stack = 1, [(root, iter(consumers.get(root, [])))]
+            while stack:
+                node, children = stack[-1]
+                child = next(children, None)
+                if child is None:
+                    state[node] = 2
+                    stack.pop()
+                elif state.get(child) == 1:
+                    if self.kind(child) not in NEURONS:
+                        raise NIRError(f"cycle through {node} -> {child}: NIR reads a cycle as a one-timestep delay, which snnmap "
+                                       f"places on the edge into a neuron; {child!r} ({self.kind(child)}) is not one")
+                    self.delayed.add((node, child))
+                elif child not in state:
+                    state[child] = 1
+                    stack.append((child, iter(consumers.get(child, []))))
 
     def kind(self, name: str) -> str:
         return self.nodes[name]["type"]
 
     def _bypass(self, name: str) -> None:
-        """Remove ``name``, wiring its sources straight to its consumers."""
-        ins = self.src(name)
+        """Remove ``name``, wiring its sources straight to its consumers (a wire that
+        passes a recurrent edge stays recurrent)."""
+        ins = [a for a, b, _ in self.edges if b == name]
         outs = [(b, p) for a, b, p in self.edges if a == name]
+        for a in ins:
+            for b, _ in outs:
+                if (a, name) in self.delayed or (name, b) in self.delayed:
+                    self.delayed.add((a, b))
         self.edges = [e for e in self.edges if name not in e[:2]] + [(a, b, p) for a in ins for b, p in outs]
         del self.nodes[name]
 
     def order(self) -> list[str]:
         try:
-            return stable_topological_order(list(self.nodes), [(a, b) for a, b, _ in self.edges])
-        except graphlib.CycleError as exc:
+            return stable_topological_order(list(self.nodes), [(a, b) for a, b, _ in self.edges if (a, b) not in self.delayed])
+        except graphlib.CycleError as exc:  # _mark_cycles breaks every cycle; this is a guard
             cycle = " -> ".join(exc.args[1][::-1])
-            raise NIRError(f"cycle {cycle}: NIR reads a cycle as a one-timestep delay, but snnmap graphs are "
-                           "feed-forward; recurrent networks are not supported") from None
+            raise NIRError(f"cycle {cycle} left after marking recurrent edges") from None
 
     def build(self) -> Graph:
         self._merge_concats()
@@ -373,7 +411,7 @@ class _Builder:
             rank[name] = rank[sources[0]] if sources else 0
             lifted[name] = any(lifted[s] for s in sources)
             nodes[name] = self._node(name, self.nodes[name], rank, lifted)
-        edges = [Edge(a, b, p) for a, b, p in self.edges]
+        edges = [Edge(a, b, p, int((a, b) in self.delayed)) for a, b, p in self.edges]
         shapes = Graph(nodes, edges).shapes()
         for name, node in self.nodes.items():
             if node["type"] in NEURONS:

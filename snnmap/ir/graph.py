@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import graphlib
 import math
 from collections.abc import Mapping
@@ -22,11 +23,16 @@ class IRError(SnnmapError):
 
 @dataclass(frozen=True)
 class Edge:
-    """Data flows from ``src`` into input ``port`` of ``dst`` (ports matter for Concat)."""
+    """Data flows from ``src`` into input ``port`` of ``dst`` (ports matter for Concat).
+
+    ``delay`` 1 makes it a recurrent edge: ``dst`` at step k reads ``src``'s value of step
+    k - 1 (zero at step 0), so it may close a cycle; it must end in a LIF.
+    """
 
     src: str
     dst: str
     port: int = 0
+    delay: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,18 +51,23 @@ class Graph:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Graph):
             return NotImplemented
+        edges = lambda g: sorted(dataclasses.astuple(e) for e in g.edges)  # noqa: E731 (edge order carries no meaning)
         return (list(self.nodes) == list(other.nodes) and all(self.nodes[k] == other.nodes[k] for k in self.nodes)
-                and self.edges == other.edges and dict(self.metadata) == dict(other.metadata))
+                and edges(self) == edges(other) and dict(self.metadata) == dict(other.metadata))
 
     __hash__ = None  # type: ignore[assignment]
 
     def inputs_of(self, name: str) -> list[list[str]]:
-        """Sources feeding ``name``, grouped by port (port i at index i)."""
+        """Same-step sources feeding ``name``, grouped by port (port i at index i)."""
         ports: dict[int, list[str]] = {}
         for edge in self.edges:
-            if edge.dst == name:
+            if edge.dst == name and not edge.delay:
                 ports.setdefault(edge.port, []).append(edge.src)
         return [ports[p] for p in sorted(ports)]
+
+    def delayed_inputs_of(self, name: str) -> list[str]:
+        """Sources whose previous-step values feed ``name`` (recurrent edges, port 0)."""
+        return [e.src for e in self.edges if e.dst == name and e.delay]
 
     def of_type(self, cls: type[Node]) -> list[str]:
         return [name for name, node in self.nodes.items() if isinstance(node, cls)]
@@ -72,10 +83,10 @@ class Graph:
     def topological_order(self) -> list[str]:
         """Node names so that every node follows its sources (insertion order breaks ties)."""
         try:
-            return stable_topological_order(list(self.nodes), [(e.src, e.dst) for e in self.edges])
+            return stable_topological_order(list(self.nodes), [(e.src, e.dst) for e in self.edges if not e.delay])
         except graphlib.CycleError as exc:
             cycle = " -> ".join(exc.args[1][::-1])
-            raise IRError(f"cycle through {cycle}: recurrent graphs are not supported yet; remove the feedback edge") from None
+            raise IRError(f"cycle through {cycle} without a delay: mark the edge that closes it as recurrent (Edge(..., delay=1))") from None
 
     def shapes(self) -> dict[str, Shape]:
         """Validate the graph and return every node's per-sample output shape."""
@@ -114,6 +125,10 @@ def infer_shapes(graph: Graph) -> dict[str, Shape]:
             shapes[name] = _output_shape(node, port_shapes)
         except _ShapeError as exc:
             raise IRError(f"node {name!r} ({node.op}): {exc}") from None
+    for edge in graph.edges:
+        if edge.delay and shapes[edge.src] != shapes[edge.dst]:
+            raise IRError(f"recurrent edge {edge.src} -> {edge.dst}: {edge.src!r} has shape {list(shapes[edge.src])}, "
+                          f"{edge.dst!r} {list(shapes[edge.dst])}; a delayed input is summed into the neurons' input and must match")
     return {name: shapes[name] for name in graph.nodes}
 
 
@@ -127,6 +142,8 @@ def _check_structure(graph: Graph) -> None:
                 raise IRError(f"dangling edge {edge.src} -> {edge.dst}: no node named {end!r}")
         if isinstance(graph.nodes[edge.src], n.Output):
             raise IRError(f"edge {edge.src} -> {edge.dst}: an Output node cannot feed other nodes")
+        if edge.delay not in (0, 1) or (edge.delay and (not isinstance(graph.nodes[edge.dst], n.LIF) or edge.port != 0)):
+            raise IRError(f"edge {edge.src} -> {edge.dst}: delay {edge.delay!r}; a delay is 0, or 1 on an edge into a LIF's port 0")
     if not graph.input_names or not graph.output_names:
         raise IRError("the graph needs at least one Input and one Output node")
     for name, node in graph.nodes.items():

@@ -19,6 +19,8 @@ Per-timestep semantics, with ``x`` the node's input at step k:
 - ReLU, Tanh: elementwise (the CNN twin).
 
 A node with several incoming edges on the same port receives their sum (NIR's fan-in).
+A recurrent edge (``Edge.delay = 1``, into a LIF) adds its source's value of the previous
+step (zero at the first), so a graph may have cycles as long as each passes such an edge.
 """
 
 from __future__ import annotations

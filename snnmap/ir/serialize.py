@@ -31,7 +31,7 @@ def save_graph(graph: Graph, path: str | os.PathLike) -> None:
         "format": FORMAT,
         "version": VERSION,
         "nodes": node_docs,
-        "edges": [[e.src, e.dst, e.port] for e in graph.edges],
+        "edges": [[e.src, e.dst, e.port] + ([e.delay] if e.delay else []) for e in graph.edges],
         "metadata": dict(graph.metadata),
     }
     write_bundle(path, document, arrays)
@@ -52,7 +52,7 @@ def load_graph(path: str | os.PathLike) -> Graph:
             if unknown:
                 raise IRError(f"{path}: node {doc['name']!r} ({doc['op']}) has unknown fields {sorted(unknown)}")
             nodes[doc["name"]] = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
-        edges = [Edge(src, dst, port) for src, dst, port in document["edges"]]
+        edges = [Edge(*edge) for edge in document["edges"]]
         graph = Graph(nodes, edges, document.get("metadata", {}))
     except SnnmapError:
         raise

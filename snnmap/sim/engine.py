@@ -3,7 +3,8 @@
 A timestep runs in *waves*: wave 0 delivers the input spikes; wave k+1 updates the k-th
 population on its cores, then routes the spikes it emits and delivers them through the
 CSR synapse tables of the destination cores (synaptic delay 0: later populations see
-them in the same step). Dense (real-valued) inputs are matrix products charged as MACs
+them in the same step). A population reads and clears its accumulated input before it
+fires, so its spikes onto itself (recurrent synapses) wait for the next step. Dense (real-valued) inputs are matrix products charged as MACs
 on the cores of their target neurons. Every operation is counted per core and step; a
 core's busy time in a wave is ``SOPs*t_sop + updates*t_update + packets*t_packet`` plus
 ``MACs*t_sop``, a wave lasts as long as its busiest core plus its longest route
@@ -51,6 +52,7 @@ def _expand(indptr: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarra
 class _Machine:
     def __init__(self, program: Program, batch: int):
         self.p, self.batch = program, batch
+        self.acc = np.zeros(batch * program.neurons)  # synaptic input per neuron, kept across steps for recurrent synapses
         t = program.target
         self.cores = program.cores
         self.weight = program.synapse_weight.astype(np.float64)
@@ -86,18 +88,17 @@ class _Machine:
         work = np.zeros((waves, B, cores))  # busy ns per wave, sample and core
         route_ns = np.zeros((waves, B))
         counters = {name: np.zeros((B, cores)) for name in COUNTERS}
-        acc = np.zeros(B * N)
+        acc = self.acc
         used: list[np.ndarray] = []  # route entries that carried a packet this step
 
         def deliver(wave: int, batch_index: np.ndarray, source: np.ndarray, count: np.ndarray) -> None:
-            nonlocal acc
             if source.size == 0:
                 return
             single = bool(np.all(count == 1))
             synapse, lengths = _expand(p.synapse_indptr, source)
             weights = self.weight[synapse] if single else self.weight[synapse] * np.repeat(count, lengths)
             targets = p.synapse_target[synapse] if B == 1 else p.synapse_target[synapse] + np.repeat(batch_index * N, lengths)
-            acc += np.bincount(targets, weights=weights, minlength=B * N)
+            np.add(acc, np.bincount(targets, weights=weights, minlength=B * N), out=acc)
             route, lengths = _expand(p.route_indptr, source)
             b, c, k = np.repeat(batch_index, lengths), p.route_core[route], np.repeat(count, lengths)
             slot = b * cores + c
@@ -136,6 +137,7 @@ class _Machine:
         for wave, pop in enumerate(p.populations, start=1):
             lo, hi = pop.offset, pop.offset + pop.size
             synaptic = np.rint(acc_view[:, lo:hi]).astype(np.int64) << pop.shift
+            acc_view[:, lo:hi] = 0  # a population's spikes onto itself (recurrent) now accumulate for the next step
             current = synaptic + dense_current[:, lo:hi] + p.bias[lo:hi]
             if pop.current_decay is not None:
                 current = state[pop.name, "current"] = current_step(p.target.neuron, pop.current_decay, state[pop.name, "current"], current)
@@ -151,7 +153,6 @@ class _Machine:
             work[wave] += per_core * self.ns["update"]
             b, local = np.nonzero(spikes)
             deliver(wave, b, local + lo, spikes[b, local])
-            acc_view = acc.reshape(B, N)
         if used:
             self.route_use += np.bincount(np.concatenate(used), minlength=self.route_use.size)
         counters["cycles"] = p.target.timing.cycles(1.0) * (work.sum(axis=0))
