@@ -2,7 +2,8 @@
 
 Every LIF becomes a population fed by the weight layers (Conv2d, Linear, SumPool2d,
 AvgPool2d) that sum into it, and by a Linear or Conv2d on its own spikes through a
-recurrent edge (a projection with delay 1); a MaxPool2d on spikes becomes a population of OR neurons
+recurrent edge (a projection with delay 1); an LI becomes a ``readout`` population, a LIF
+that never fires whose membrane is the output; a MaxPool2d on spikes becomes a population of OR neurons
 (unit weights, threshold 1, alpha 0: on binary input, ``sum >= 1`` is the max); Flatten
 and Concat become index maps inside the projections. What hardware cannot run is an
 error naming the node.
@@ -49,7 +50,7 @@ class _Lowering:
                 case ir.Input():
                     self._add_source(name)
                     self.inputs[name] = InputPort(name, self.shapes[name], self.encodings.get(name, "spikes"))
-                case ir.LIF():
+                case ir.LIF() | ir.LI():
                     self._lif(name, node)
                 case ir.MaxPool2d():
                     self._maxpool(name, node)
@@ -101,8 +102,12 @@ class _Lowering:
         self.origins[name] = origin
         return origin
 
-    def _lif(self, name: str, node: ir.LIF) -> None:
+    def _lif(self, name: str, node: ir.LIF | ir.LI) -> None:
+        """A LIF, or an LI readout (a population that never fires: threshold +inf)."""
         shape = self.shapes[name]
+        readout = isinstance(node, ir.LI)
+        if readout:
+            node = ir.LIF(node.alpha, node.gain, np.full((), np.inf, np.float32), alpha_syn=node.alpha_syn)
         if not np.all(node.v_reset == 0):
             raise LoweringError(f"LIF {name!r} resets to {node.v_reset}; hardware targets reset to 0")
         alphas, current_alphas = np.unique(node.alpha), np.unique(node.alpha_syn)
@@ -114,7 +119,7 @@ class _Lowering:
             per_channel = _full(getattr(node, field), shape).reshape(shape[0], -1)
             if np.any(per_channel != per_channel[:, :1]):
                 raise LoweringError(f"LIF {name!r} has a {field} that varies within an output channel; targets take one per channel")
-        if np.any(node.gain < 0) or np.any(node.v_threshold <= 0) or not np.all(np.isfinite(node.alpha)):
+        if np.any(node.gain < 0) or np.any(node.v_threshold <= 0) or not np.all(np.isfinite(node.alpha)) or (np.isinf(node.v_threshold).any() and not readout):
             raise LoweringError(f"LIF {name!r} needs gain >= 0, v_threshold > 0 and a finite alpha")
         bias = np.zeros(shape)
         for src in self.graph.inputs_of(name)[0]:
@@ -124,8 +129,8 @@ class _Lowering:
             if self.shapes[src] != shape:
                 raise LoweringError(f"LIF {name!r} has shape {shape} but its input {src!r} has {self.shapes[src]}")
             bias += self._weight_op(src, op, name)
-        self.populations[name] = Population(name, shape, "lif", float(alphas[0]), _full(node.gain, shape), _full(node.v_threshold, shape), bias,
-                                            float(current_alphas[0]))
+        self.populations[name] = Population(name, shape, "readout" if readout else "lif", float(alphas[0]), _full(node.gain, shape),
+                                            _full(node.v_threshold, shape), bias, float(current_alphas[0]))
         self._add_source(name)
         for src in self.graph.delayed_inputs_of(name):
             op = self.graph.nodes[src]
@@ -225,9 +230,9 @@ class _Lowering:
             consumers.setdefault(edge.src, []).append(edge.dst)
         for name, node in self.graph.nodes.items():
             if isinstance(node, WEIGHT_OPS):
-                bad = [c for c in consumers.get(name, []) if not isinstance(self.graph.nodes[c], ir.LIF)]
+                bad = [c for c in consumers.get(name, []) if not isinstance(self.graph.nodes[c], (ir.LIF, ir.LI))]
                 if bad:
-                    raise LoweringError(f"{self._describe(name)} feeds {self._describe(bad[0])}; a weight layer's output must go into a LIF layer")
+                    raise LoweringError(f"{self._describe(name)} feeds {self._describe(bad[0])}; a weight layer's output must go into a LIF or LI layer")
 
 
 def lower(graph: Graph, encodings: Mapping[str, Encoding] | None = None) -> SpikingGraph:

@@ -87,13 +87,14 @@ class Population(Shaped):
     """Float neurons: ``I = alpha_syn*I + J``, ``V = alpha*V + gain*I``; spike when
     ``V >= v_threshold``; reset V to 0 (``I = J`` when ``alpha_syn`` is 0).
 
-    ``kind`` is "lif" or "pool" (a max pool on spikes: unit weights, threshold 1, no
-    memory). Arrays broadcast to ``shape``; ``bias`` is added to J before the gain.
+    ``kind`` is "lif", "pool" (a max pool on spikes: unit weights, threshold 1, no
+    memory) or "readout" (an LI: never fires, threshold +inf; its membrane is the output).
+    Arrays broadcast to ``shape``; ``bias`` is added to J before the gain.
     """
 
     name: str
     shape: Shape
-    kind: Literal["lif", "pool"]
+    kind: Literal["lif", "pool", "readout"]
     alpha: float
     gain: np.ndarray
     v_threshold: np.ndarray
@@ -134,7 +135,7 @@ class QPopulation(Shaped):
 
     name: str
     shape: Shape
-    kind: Literal["lif", "pool"]
+    kind: Literal["lif", "pool", "readout"]
     decay: int
     threshold: np.ndarray  # int64, broadcast to shape
     bias: np.ndarray  # int64, broadcast to shape

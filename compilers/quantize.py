@@ -103,7 +103,11 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
     threshold = _per_channel(pop.v_threshold, shape)
     drive = gain * np.max([_weight_extent(p, channels) for p in projections], axis=0)
     bias = gain * _per_channel(pop.bias, shape)
-    room = np.minimum(spec.threshold_max / threshold, HEADROOM * spec.state_max / np.maximum(peak, threshold))
+    readout = pop.kind == "readout"  # never fires: its threshold (+inf) bounds nothing, its peak bounds the scale
+    reach = peak if readout else np.maximum(peak, threshold)
+    room = HEADROOM * spec.state_max / np.where(reach > 0, reach, 1.0)
+    if not readout:
+        room = np.minimum(room, spec.threshold_max / threshold)
     room = np.minimum(room, np.where(bias > 0, spec.bias_max / np.where(bias > 0, bias, 1), np.inf))
     if not spec.per_channel_weight_scales:
         live = drive > 0
@@ -137,9 +141,9 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
         quantized.append(p.with_weight(weight, shift))
     column = lambda v: np.broadcast_to(_channel_column(v, shape), shape).copy()  # noqa: E731
     strict = 1 if spec.threshold_compare == ">" else 0  # V >= theta  <=>  v > round(M theta) - 1 on integers
-    q_threshold = np.clip(np.rint(scale * threshold) - strict, 1, spec.threshold_max).astype(np.int64)
+    q_threshold = np.full(channels, spec.threshold_max, np.int64) if readout else np.clip(np.rint(scale * threshold) - strict, 1, spec.threshold_max).astype(np.int64)
     q_bias = np.clip(np.rint(np.broadcast_to(pop.bias * pop.gain, shape) * np.broadcast_to(_channel_column(scale, shape), shape)), spec.bias_min, spec.bias_max)
-    qpop = QPopulation(pop.name, shape, "lif", _decay(spec, pop.alpha, pop.name), column(q_threshold), q_bias.astype(np.int64),
+    qpop = QPopulation(pop.name, shape, pop.kind, _decay(spec, pop.alpha, pop.name), column(q_threshold), q_bias.astype(np.int64),
                        column(scale), pop.alpha, float(gain.max()), _current_decay(spec, pop), pop.alpha_syn)
     return qpop, quantized
 
@@ -193,10 +197,16 @@ def quantize(network: SpikingGraph, target: Target, calibration: Mapping[str, np
     return QGraph(ports, populations, tuple(projections), network.outputs, spec, target.name, metadata)
 
 
+def _relative_rmse(reference: np.ndarray, value: np.ndarray) -> float:
+    scale = float(np.sqrt(np.mean(reference**2)))
+    return float(np.sqrt(np.mean((value - reference) ** 2)) / scale) if scale > 0 else 0.0
+
+
 def quantization_summary(network: SpikingGraph, qgraph: QGraph, inputs: Mapping[str, np.ndarray],
                          float_run: FloatRun | None = None, integer_run: IntegerRun | None = None) -> pd.DataFrame:
     """Float versus quantized on ``inputs``: per population the spike agreement, firing
-    rates, saturated membranes, and the scales used; the output rows add the command MSE."""
+    rates, saturated membranes, and the scales used; the output rows add the command MSE,
+    readouts the relative RMS error of their dequantized membrane (v / M against V)."""
     float_run = float_run or run_float(network, inputs)
     integer_run = integer_run or run_reference(qgraph, inputs)
     outputs = set(qgraph.outputs.values())
@@ -217,7 +227,8 @@ def quantization_summary(network: SpikingGraph, qgraph: QGraph, inputs: Mapping[
             "weight_shift": ",".join(map(str, sorted(exponents))),
             "decay": qpop.decay,
             "threshold_max": int(qpop.threshold.max()),
-            "command_mse": float(np.mean(((2.0 * f - 1.0) - (2.0 * q - 1.0)) ** 2)) if name in outputs else None,
+            "command_mse": float(np.mean(((2.0 * f - 1.0) - (2.0 * q - 1.0)) ** 2)) if name in outputs and qpop.kind != "readout" else None,
+            "readout_rel_rmse": _relative_rmse(float_run.readout[name], integer_run.readout[name] / qpop.scale) if qpop.kind == "readout" else None,
         })
     table = pd.DataFrame(rows)
     for row in table.itertuples():

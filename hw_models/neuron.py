@@ -55,6 +55,9 @@ The update, per neuron, per timestep, in this order
 5. Reset, when k > 0: v = 0 for reset = "zero"; v = v - k*theta for reset = "subtract".
    More than one spike per step requires reset = "subtract". Neither reset can overflow.
 
+A readout layer (neurons without spikes: NIR's LI, I and CubaLI) skips steps 4 and 5; its
+membrane after step 3 is its output at every step (as a probe on Loihi reads it).
+
 Between layers: spikes a layer emits in step t are the s of the next layer in step
 t + synaptic_delay (0: the same step, layers evaluated in topological order; 1: the next).
 The membrane starts at 0 unless stated otherwise; the leak of a step acts on the membrane

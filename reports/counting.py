@@ -43,8 +43,8 @@ def synapse_count(node: ir.Node, in_shape: Shape | None, out_shape: Shape) -> in
 
 
 def neuron_count(node: ir.Node, out_shape: Shape) -> int:
-    """Stateful or activation units: LIF neurons, and ReLU/tanh units of a CNN twin."""
-    return math.prod(out_shape) if isinstance(node, (ir.LIF, ir.ReLU, ir.Tanh)) else 0
+    """Stateful or activation units: LIF and LI neurons, and ReLU/tanh units of a CNN twin."""
+    return math.prod(out_shape) if isinstance(node, (ir.LIF, ir.LI, ir.ReLU, ir.Tanh)) else 0
 
 
 def parameter_count(node: ir.Node) -> int:

@@ -13,7 +13,7 @@ COLUMNS = ["layer", "type", "input_shape", "output_shape", "neurons", "parameter
 
 
 def _alpha(node: ir.Node) -> float | None:
-    if not isinstance(node, ir.LIF):
+    if not isinstance(node, (ir.LIF, ir.LI)):
         return None
     values = np.unique(node.alpha)
     return float(values[0]) if values.size == 1 else float(values.mean())

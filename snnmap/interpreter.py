@@ -78,13 +78,16 @@ class _Evaluator:
                 return x.flatten(_batch_axis(node.start_dim), _batch_axis(node.end_dim))
             case ir.Concat():
                 return torch.cat(args, dim=_batch_axis(node.axis))
-            case ir.LIF():
+            case ir.LIF() | ir.LI():
                 if node.alpha_syn.any():
                     i = self.current.get(name)
                     x = self.current[name] = x if i is None else p["alpha_syn"] * i + x
                 v = self.membrane.get(name)
                 v = torch.zeros_like(x) if v is None else v
                 v = p["alpha"] * v + p["gain"] * x
+                if isinstance(node, ir.LI):
+                    self.membrane[name] = v
+                    return v
                 spikes = (v >= p["v_threshold"]).to(x.dtype)
                 self.membrane[name] = v * (1.0 - spikes) + p["v_reset"] * spikes
                 return spikes

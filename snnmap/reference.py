@@ -11,6 +11,7 @@ same text separately, and ``snnmap verify`` compares the two.
 from __future__ import annotations
 
 from collections.abc import Mapping
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,10 +40,12 @@ def apply_projection(p: Projection, x: torch.Tensor, dst_shape: tuple[int, ...])
 
 @dataclass(frozen=True)
 class FloatRun:
-    """Float spikes ``[T, B, *shape]`` per population and the largest |V| per output channel."""
+    """Float spikes ``[T, B, *shape]`` per population, the largest |V| per output channel,
+    and the membranes ``[T, B, *shape]`` of readout populations (their output)."""
 
     spikes: dict[str, np.ndarray]
     peak_membrane: dict[str, np.ndarray]
+    readout: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
 
 def _layer_current(network: SpikingGraph | QGraph, name: str, values: Mapping[str, torch.Tensor], contribution) -> torch.Tensor:
@@ -77,7 +80,7 @@ def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatR
     ``gain*I`` (the current register holds the same units)."""
     check_inputs(network.inputs, inputs)
     values = {k: torch.as_tensor(np.asarray(v, np.float64)) for k, v in inputs.items()}
-    peak = {}
+    peak, readout = {}, {}
     with torch.no_grad():
         for name, pop in network.populations.items():
             gain, threshold, bias = (torch.from_numpy(a) for a in (pop.gain, pop.v_threshold, pop.bias))
@@ -98,8 +101,10 @@ def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatR
                 largest = torch.maximum(largest, state.abs().transpose(0, 1).reshape(pop.shape[0], -1).amax(dim=1))
                 spikes[t] = (state >= threshold).to(torch.float64)
                 v = state * (1.0 - spikes[t])
+                if pop.kind == "readout":
+                    readout.setdefault(name, torch.empty_like(current))[t] = state
             values[name], peak[name] = spikes, largest.numpy()
-    return FloatRun({n: values[n].numpy().astype(np.uint8) for n in network.populations}, peak)
+    return FloatRun({n: values[n].numpy().astype(np.uint8) for n in network.populations}, peak, {n: r.numpy() for n, r in readout.items()})
 
 
 def integer_step(spec: NeuronSpec, decay: int, threshold: torch.Tensor, v: torch.Tensor, current: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -154,11 +159,13 @@ def integer_update(spec: NeuronSpec, decay: int, threshold: torch.Tensor, v: tor
 
 @dataclass(frozen=True)
 class IntegerRun:
-    """Integer reference results: spike counts ``[T, B, *shape]`` per population, final membranes ``[B, *shape]``."""
+    """Integer reference results: spike counts ``[T, B, *shape]`` per population, final membranes ``[B, *shape]``,
+    and every step's membrane of the readout populations (which never fire)."""
 
     spikes: dict[str, np.ndarray]
     membrane: dict[str, np.ndarray]
     saturated: dict[str, int]  # neuron-steps whose membrane left the state range (clipped or wrapped), per population
+    readout: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # readout membranes [T, B, *shape], int64
 
 
 def projection_current(p: Projection, x: torch.Tensor, dst_shape: tuple[int, ...]) -> torch.Tensor:
@@ -172,7 +179,7 @@ def run_reference(network: QGraph, inputs: Mapping[str, np.ndarray]) -> IntegerR
     check_inputs(network.inputs, inputs)
     spec = network.spec
     values = {k: torch.from_numpy(quantize_input(network.inputs[k], v).astype(np.float64)) for k, v in inputs.items()}
-    spikes, membrane, saturated = {}, {}, {}
+    spikes, membrane, saturated, readout = {}, {}, {}, {}
     for name, pop in network.populations.items():
         threshold, bias = torch.from_numpy(pop.threshold), torch.from_numpy(pop.bias)
         current = _layer_current(network, name, values, projection_current) + bias
@@ -185,7 +192,12 @@ def run_reference(network: QGraph, inputs: Mapping[str, np.ndarray]) -> IntegerR
             if pop.current_decay is not None:
                 i, clipped = integer_current(spec, pop.current_decay, i, drive)
                 drive, saturated[name] = i, saturated[name] + int(clipped.sum())
-            v, counts[t], outside = integer_update(spec, pop.decay, threshold, v, drive)
+            if pop.kind == "readout":  # NeuronSpec: a readout skips fire and reset
+                v, outside = integer_bound(spec, integer_leak(spec, pop.decay, v) + drive)
+                counts[t] = 0
+                readout.setdefault(name, torch.empty_like(current))[t] = v
+            else:
+                v, counts[t], outside = integer_update(spec, pop.decay, threshold, v, drive)
             saturated[name] += int(outside.sum())
         values[name], spikes[name], membrane[name] = counts.to(torch.float64), counts.numpy(), v.numpy()
-    return IntegerRun({n: s.astype(spec.spike_dtype) for n, s in spikes.items()}, membrane, saturated)
+    return IntegerRun({n: s.astype(spec.spike_dtype) for n, s in spikes.items()}, membrane, saturated, {n: r.numpy() for n, r in readout.items()})

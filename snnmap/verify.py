@@ -37,21 +37,22 @@ class Verdict:
         if self.mismatch is None:
             return head
         m = self.mismatch
-        where = f"timestep {m.timestep}" if m.what == "spike" else "final membrane"
+        where = {"spike": f"timestep {m.timestep}", "readout": f"timestep {m.timestep} readout membrane"}.get(m.what, "final membrane")
         return f"{head}\nfirst mismatch: {where}, sample {m.sample}, layer {m.layer}, neuron {m.neuron}: simulator {m.simulator}, reference {m.reference}"
 
 
 def compare(trace: Trace, reference: IntegerRun, layers: list[str]) -> Verdict:
-    """Compare spikes at every step and final membranes; report the earliest difference
-    (earliest timestep, then layer order, then neuron)."""
+    """Compare spikes (and readout membranes) at every step and final membranes; report the
+    earliest difference (earliest timestep, then layer order, then neuron)."""
     first: Mismatch | None = None
     steps, batch = next(iter(reference.spikes.values())).shape[:2]
     for layer in layers:
-        ours, theirs = trace.spikes[layer], reference.spikes[layer]
+        readout = layer in reference.readout
+        ours, theirs = (trace.readout[layer], reference.readout[layer]) if readout else (trace.spikes[layer], reference.spikes[layer])
         differ = np.argwhere(ours != theirs)
         if differ.size and (first is None or not isinstance(first.timestep, int) or differ[0][0] < first.timestep):
             t, b, *neuron = (int(i) for i in differ[0])
-            first = Mismatch(t, b, layer, tuple(neuron), "spike", int(ours[(t, b, *neuron)]), int(theirs[(t, b, *neuron)]))
+            first = Mismatch(t, b, layer, tuple(neuron), "readout" if readout else "spike", int(ours[(t, b, *neuron)]), int(theirs[(t, b, *neuron)]))
     if first is None:
         for layer in layers:
             differ = np.argwhere(trace.membrane[layer] != reference.membrane[layer])

@@ -252,6 +252,47 @@ def test_cubalif_with_a_synaptic_current_follows_nirs_dynamics_and_compiles_bit_
     assert back.nodes["lif"] == graph.nodes["lif"] and back.nodes["fc"] == graph.nodes["fc"]
 
 
+@pytest.mark.parametrize("kind", ["LI", "I", "CubaLI"])
+def test_readouts_are_membranes_and_compile_bit_exactly(tmp_path, rng, kind):
+    from snnmap.compilers.pipeline import compile_graph
+    from snnmap.hw_models import load_target
+    from snnmap.reference import run_reference
+    from snnmap.sim import simulate
+    from snnmap.verify import compare
+
+    n_in, n, steps, dt = 6, 3, 30, 1e-4
+    vec = lambda v: np.full(n, v, np.float32)  # noqa: E731
+    params = {"LI": {"tau": vec(1e-3), "r": vec(2.0), "v_leak": vec(0.0)}, "I": {"r": vec(5e3)},
+              "CubaLI": {"tau_syn": vec(5e-4), "tau_mem": vec(1e-3), "r": vec(2.0), "v_leak": vec(0.0), "w_in": vec(1.0)}}[kind]
+    nodes, edges = mlp(rng, n_in, 5)
+    nodes |= {"fc2": {"type": "Affine", "weight": rng.standard_normal((n, 5)).astype(np.float32), "bias": vec(0.1)}, "readout": {"type": kind, **params},
+              "output": {"type": "Output", "shape": np.array([n])}}
+    edges = [("input", "fc"), ("fc", "lif"), ("lif", "fc2"), ("fc2", "readout"), ("readout", "output")]
+    graph = read_nir(write_raw(tmp_path / "ro.nir", nodes, edges))
+    assert isinstance(graph.nodes["readout"], ir.LI)
+    x = (rng.random((steps, 2, n_in)) < 0.5).astype(np.float32)
+    trace = run_graph(graph, {"input": x}, record=["lif"])
+    i = v = np.zeros((2, n))
+    a_mem = {"LI": 0.9, "I": 1.0, "CubaLI": 0.9}[kind]
+    a_syn = 0.8 if kind == "CubaLI" else 0.0
+    gain = {"LI": 0.1 * 2.0, "I": dt * 5e3, "CubaLI": 0.1 * 2.0 * 0.2}[kind]
+    expected = []
+    for t in range(steps):
+        i = a_syn * i + trace.recorded["lif"][t] @ nodes["fc2"]["weight"].T + 0.1
+        v = a_mem * v + gain * i
+        expected.append(v)
+    np.testing.assert_allclose(trace.outputs["output"], np.array(expected), rtol=1e-4, atol=1e-5)
+    write_nir(graph, tmp_path / "back.nir")
+    assert read_nir(tmp_path / "back.nir") == graph
+
+    compiled = compile_graph(graph, load_target("generic-core"), {"input": x})
+    assert compiled.qgraph.populations["readout"].kind == "readout"
+    fresh = {"input": (rng.random((steps, 3, n_in)) < 0.5).astype(np.float32)}
+    sim, ref = simulate(compiled.program, fresh), run_reference(compiled.qgraph, fresh)
+    assert compare(sim, ref, list(ref.spikes)).exact and np.abs(ref.readout["readout"]).max() > 100
+    assert not ref.spikes["readout"].any()
+
+
 def test_conv_int_and_tuple_fields_same_valid_padding_and_batch_axes(tmp_path, rng):
     w = rng.standard_normal((3, 2, 3, 3)).astype(np.float32)
     nodes = {
@@ -360,7 +401,9 @@ def _bad_files(tmp_path, rng):
     yield "declared shape", write_raw(tmp_path / "o.nir", {**nodes, "output": {"type": "Output", "shape": np.array([7])}}, edges), "'output'.*declares"
     yield "parameter shape", write_raw(tmp_path / "p.nir", {**nodes, "lif": lif((3,))}, edges), "'lif'.*tau has shape"
     yield "unknown type", write_raw(tmp_path / "u.nir", {**nodes, "fc": {"type": "Fancy"}}, edges), "'fc'.*'Fancy' is not supported"
-    yield "LI", write_raw(tmp_path / "li.nir", {**nodes, "lif": {"type": "LI", "tau": np.ones(4), "r": np.ones(4), "v_leak": np.zeros(4)}}, edges), "'lif' \\(LI\\)"
+    li = {"type": "LI", "tau": np.full(4, 1e-3), "r": np.ones(4), "v_leak": np.zeros(4)}
+    yield "LI into a layer", write_raw(tmp_path / "li.nir", {**nodes, "li": li, "fc2": {"type": "Linear", "weight": np.eye(4, dtype=np.float32)}},
+                                       [("input", "fc"), ("fc", "li"), ("li", "fc2"), ("fc2", "lif"), ("lif", "output")]), "li -> fc2: an LI readout"
     yield "cycle off a neuron", write_raw(tmp_path / "cy.nir", {**nodes, "rec": {"type": "Linear", "weight": np.eye(4, 6, dtype=np.float32)}},
                                           edges + [("fc", "rec"), ("rec", "fc")]), "cycle through rec -> fc: .*'fc' \\(Affine\\) is not one"
     yield "v_leak", write_raw(tmp_path / "vl.nir", {**nodes, "lif": lif((4,), v_leak=np.full(4, 0.2)), "fc2": nodes["fc"]},

@@ -46,6 +46,9 @@ def assert_bit_exact(program, qgraph, inputs):
     for name in ref.spikes:
         np.testing.assert_array_equal(trace.spikes[name], ref.spikes[name], err_msg=f"spikes of {name}")
         np.testing.assert_array_equal(trace.membrane[name], ref.membrane[name], err_msg=f"membrane of {name}")
+    assert set(trace.readout) == set(ref.readout)
+    for name in ref.readout:
+        np.testing.assert_array_equal(trace.readout[name], ref.readout[name], err_msg=f"readout of {name}")
     return trace, ref
 
 
@@ -60,7 +63,8 @@ def _lif(draw, shape):
 @st.composite
 def random_networks(draw):
     """Random graphs of conv, pooling (max/sum/avg), linear and concat between LIF layers
-    (plain and current-based, some with recurrent conv or linear weights onto themselves)."""
+    (plain and current-based, some with recurrent conv or linear weights onto themselves),
+    ending in a LIF or an LI readout."""
     rng = np.random.default_rng(draw(st.integers(0, 2**31)))
     scale = draw(st.sampled_from([0.5, 1.5, 4.0]))
     w = lambda *shape: (rng.standard_normal(shape) * scale / np.sqrt(np.prod(shape[1:]))).astype(np.float32)  # noqa: E731
@@ -106,10 +110,12 @@ def random_networks(draw):
         head = "flat"
     outputs = draw(st.integers(1, 5))
     nodes["fc"] = ir.Linear(w(outputs, features), w(outputs))
-    nodes["fc_lif"] = _lif(draw, None)
+    readout = draw(st.booleans())
+    lif = _lif(draw, None)
+    nodes["fc_lif"] = ir.LI(lif.alpha, lif.gain, lif.alpha_syn) if readout else lif
     nodes["out"] = ir.Output()
     edges += [Edge(head, "fc"), Edge("fc", "fc_lif"), Edge("fc_lif", "out")]
-    if draw(st.booleans()):  # an all-to-all recurrent Linear with a bias
+    if not readout and draw(st.booleans()):  # an all-to-all recurrent Linear with a bias
         nodes["fc_rec"] = ir.Linear(w(outputs, outputs), w(outputs))
         edges += [Edge("fc_lif", "fc_rec"), Edge("fc_rec", "fc_lif", delay=1)]
     graph = Graph(nodes, edges)

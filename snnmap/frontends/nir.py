@@ -22,6 +22,7 @@ LIF            LIF: ``tau dv/dt = (v_leak - v) + r I``; alpha = 1 - dt/tau (``eu
                constant input v_leak / r: it is folded into the bias of the one Affine,
                Linear or Conv that alone feeds the neuron (per channel for a conv).
 IF             LIF with alpha = 1, gain = dt r (``dv/dt = r I``)
+LI, I, CubaLI  LI (a readout: the membrane of LIF, IF, CubaLIF without threshold is the output)
 CubaLIF        LIF with a synaptic current: ``tau_syn di/dt = -i + w_in I``, then the LIF
                on i; each stage discretised as LIF's, current first (the new current
                drives the membrane, as snnTorch's Synaptic): alpha_syn from tau_syn,
@@ -40,8 +41,8 @@ tau = dt, r = 1, v_leak = 0, v_threshold = 0.5, v_reset = 0 that reads spikes is
 membrane is 0 after every step) and imports as MaxPool2d; the Linear/Conv2d parts that
 :mod:`snnmap.frontends.nir_export` splits a Concat into merge back. A cycle is NIR's
 one-timestep delay: searching depth-first from the inputs, each edge that closes a cycle
-becomes a recurrent edge (``Edge.delay = 1``); it must enter a neuron. LI, I, CubaLI and
-Delay have no IR counterpart and are errors.
+becomes a recurrent edge (``Edge.delay = 1``); it must enter a neuron. Delay has no IR
+counterpart and is an error.
 Norse's LIFCell is a CubaLIF whose membrane reads the current of the step before; its
 export carries no such delay, so it imports with snnTorch's order (see the README).
 """
@@ -68,13 +69,11 @@ DEFAULT_DT = 1e-4
 Discretisation = Literal["euler", "exact"]
 DISCRETISATIONS: tuple[str, ...] = get_args(Discretisation)
 MAXPOOL_THRESHOLD = 0.5
-NEURONS = ("LIF", "IF", "CubaLIF", "Threshold")
+READOUTS = ("LI", "I", "CubaLI")  # neurons without spikes: their output is the membrane
+NEURONS = ("LIF", "IF", "CubaLIF", "Threshold", *READOUTS)
 SUPPORTED = ("Input", "Output", "Affine", "Linear", "Conv1d", "Conv2d", "Flatten", "SumPool2d", "AvgPool2d",
              "Scale", *NEURONS, "NIRGraph")
 UNSUPPORTED = {
-    "LI": "a leaky integrator without spikes; snnmap layers must spike (use LIF)",
-    "I": "an integrator without spikes; snnmap layers must spike (use IF)",
-    "CubaLI": "a current-based integrator without spikes; snnmap layers must spike",
     "Delay": "snnmap has no delay node",
     "None": "the exporting framework left it empty (it could not convert that layer)",
 }
@@ -524,7 +523,7 @@ class _Builder:
         except ValueError:
             raise NIRError(f"node {name!r} ({node['type']}): {field} has shape {list(value.shape)}, the layer is {list(shape)}") from None
 
-    def _neuron(self, name: str, node: dict, shape: tuple[int, ...], lifted: bool) -> tuple[ir.LIF, np.ndarray | None]:
+    def _neuron(self, name: str, node: dict, shape: tuple[int, ...], lifted: bool) -> tuple[ir.LIF | ir.LI, np.ndarray | None]:
         """The IR neuron, and the constant input ``x`` with ``gain * x = (1 - alpha) v_leak``
         (None when v_leak is 0) that stands for a resting potential."""
         kind = node["type"]
@@ -534,12 +533,12 @@ class _Builder:
 
         zeros, ones = np.zeros(shape), np.ones(shape)
         leak = alpha_syn = zeros
-        if kind == "LIF":
+        if kind in ("LIF", "LI"):
             alpha, leak = alpha_of(p("tau"), self.dt, self.discretisation), p("v_leak", 0.0)
             gain = (1 - alpha) * p("r")
-        elif kind == "IF":
+        elif kind in ("IF", "I"):
             alpha, gain = ones, self.dt * p("r")
-        elif kind == "CubaLIF":
+        elif kind in ("CubaLIF", "CubaLI"):
             alpha_syn = alpha_of(p("tau_syn"), self.dt, self.discretisation)
             alpha_syn = np.where(np.abs(alpha_syn) <= 1e-6, 0.0, alpha_syn)
             alpha, leak = alpha_of(p("tau_mem"), self.dt, self.discretisation), p("v_leak", 0.0)
@@ -557,6 +556,8 @@ class _Builder:
             if not np.all((a >= 0) & (a <= 1)):
                 raise NIRError(f"node {name!r} ({kind}): its time constant gives {what} {a.min():.3g}..{a.max():.3g}, outside [0, 1], "
                                f"with dt={self.dt:g} ({self.discretisation}); pass a smaller dt or the exact discretisation")
+        if kind in READOUTS:
+            return ir.LI(_compact(alpha), _compact(gain), _compact(alpha_syn)), drive
         threshold = p("threshold") if kind == "Threshold" else p("v_threshold")
         reset = zeros if kind == "Threshold" else p("v_reset", 0.0)
         return ir.LIF(_compact(alpha), _compact(gain), _compact(threshold), _compact(reset),

@@ -158,6 +158,8 @@ def export_nodes(graph: Graph, *, dt: float = DEFAULT_DT, discretisation: Discre
             case ir.LIF():
                 add(name, _neuron(name, node, shape, dt, discretisation), shape, shape)
                 gain_modes[name] = node.gain_mode
+            case ir.LI():
+                add(name, _readout(name, node, shape, dt, discretisation), shape, shape)
             case ir.Concat():
                 bad = [c for c in {e.dst for e in graph.edges if e.src == name} if not isinstance(graph.nodes[c], (ir.Linear, ir.Conv2d))
                        or (isinstance(graph.nodes[c], ir.Conv2d) and graph.nodes[c].groups != 1)]
@@ -207,6 +209,14 @@ def _split(graph: Graph, shapes, concat: str, layer: str, add) -> list[str]:
         add(f"{layer}.{port}", part, shapes[src], shapes[layer])
         parts.append(f"{layer}.{port}")
     return parts
+
+
+def _readout(name: str, node: ir.LI, shape, dt: float, discretisation: Discretisation) -> NodeDict:
+    """An LI readout as NIR's LI, I or CubaLI: the LIF it would be, without threshold and reset."""
+    one = np.ones((), np.float32)
+    lif = _neuron(name, ir.LIF(node.alpha, node.gain, one, alpha_syn=node.alpha_syn), shape, dt, discretisation)
+    kind = {"LIF": "LI", "IF": "I", "CubaLIF": "CubaLI"}[lif["type"]]
+    return {**{k: v for k, v in lif.items() if k not in ("v_threshold", "v_reset")}, "type": kind}
 
 
 def _neuron(name: str, node: ir.LIF, shape, dt: float, discretisation: Discretisation) -> NodeDict:

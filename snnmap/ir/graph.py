@@ -142,6 +142,8 @@ def _check_structure(graph: Graph) -> None:
                 raise IRError(f"dangling edge {edge.src} -> {edge.dst}: no node named {end!r}")
         if isinstance(graph.nodes[edge.src], n.Output):
             raise IRError(f"edge {edge.src} -> {edge.dst}: an Output node cannot feed other nodes")
+        if isinstance(graph.nodes[edge.src], n.LI) and not isinstance(graph.nodes[edge.dst], n.Output):
+            raise IRError(f"edge {edge.src} -> {edge.dst}: an LI readout's membrane is not a spike; it may only feed an Output")
         if edge.delay not in (0, 1) or (edge.delay and (not isinstance(graph.nodes[edge.dst], n.LIF) or edge.port != 0)):
             raise IRError(f"edge {edge.src} -> {edge.dst}: delay {edge.delay!r}; a delay is 0, or 1 on an edge into a LIF's port 0")
     if not graph.input_names or not graph.output_names:
@@ -224,7 +226,7 @@ def _output_shape(node: Node, inputs: list[Shape]) -> Shape:
             rest = {s[:axis] + s[axis + 1:] for s in inputs}
             _require(all(len(s) == rank for s in inputs) and len(rest) == 1, f"inputs {[list(s) for s in inputs]} differ off axis {node.axis}")
             return (*shape[:axis], sum(s[axis] for s in inputs), *shape[axis + 1:])
-        case n.LIF():
+        case n.LIF() | n.LI():
             for name, value in node.arrays().items():
                 _require(value.shape in ((), shape), f"{name} has shape {list(value.shape)}; use a scalar or the layer shape {list(shape)}")
             return shape

@@ -16,6 +16,8 @@ Per-timestep semantics, with ``x`` the node's input at step k:
   v = v*(1-s) + v_reset*s``. With ``alpha_syn = 0`` (the default) ``i = x``: the paper's
   neuron; otherwise a current-based (CUBA) LIF whose synaptic current ``i`` (never reset)
   decays by ``alpha_syn`` per step, as NIR's CubaLIF.
+- LI: the same without spikes, ``i = alpha_syn*i + x; v = alpha*v + gain*i``; its output is
+  ``v`` (a readout, as NIR's LI, I and CubaLI); it may only feed an Output.
 - ReLU, Tanh: elementwise (the CNN twin).
 
 A node with several incoming edges on the same port receives their sum (NIR's fan-in).
@@ -177,6 +179,16 @@ class LIF(Node):
 
 
 @dataclass(frozen=True, eq=False)
+class LI(Node):
+    """Leaky integrator readout: a LIF without threshold whose output is its membrane."""
+
+    op: ClassVar[str] = "LI"
+    alpha: np.ndarray
+    gain: np.ndarray
+    alpha_syn: np.ndarray = field(default_factory=lambda: np.zeros((), np.float32))
+
+
+@dataclass(frozen=True, eq=False)
 class ReLU(Node):
     op: ClassVar[str] = "ReLU"
 
@@ -187,5 +199,5 @@ class Tanh(Node):
 
 
 NODE_TYPES: dict[str, type[Node]] = {
-    cls.op: cls for cls in (Input, Output, Conv2d, Linear, MaxPool2d, SumPool2d, AvgPool2d, Flatten, Concat, LIF, ReLU, Tanh)
+    cls.op: cls for cls in (Input, Output, Conv2d, Linear, MaxPool2d, SumPool2d, AvgPool2d, Flatten, Concat, LIF, LI, ReLU, Tanh)
 }

@@ -41,6 +41,7 @@ class Trace:
     counters: dict[str, np.ndarray]
     latency_cycles: np.ndarray
     core_packets: np.ndarray
+    readout: dict[str, np.ndarray]  # every step's membrane ``[T, B, *shape]`` of the readout populations
 
 
 def _expand(indptr: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -142,7 +143,12 @@ class _Machine:
             if pop.current_decay is not None:
                 current = state[pop.name, "current"] = current_step(p.target.neuron, pop.current_decay, state[pop.name, "current"], current)
             v_before = state[pop.name]
-            v, spikes = neuron_step(p.target.neuron, pop.decay, p.threshold[lo:hi], v_before, current)
+            if pop.kind == "readout":  # no fire, no reset: the membrane is the output
+                v = current_step(p.target.neuron, pop.decay, v_before, current)
+                spikes = np.zeros_like(v)
+                out.readout[pop.name][t] = v.reshape(B, *pop.shape)
+            else:
+                v, spikes = neuron_step(p.target.neuron, pop.decay, p.threshold[lo:hi], v_before, current)
             state[pop.name] = v
             out.spikes[pop.name][t] = spikes.reshape(B, *pop.shape)
             active = (current != 0) | (v_before != 0)
@@ -174,6 +180,7 @@ def simulate(program: Program, inputs: Mapping[str, np.ndarray]) -> Trace:
         counters={name: np.zeros((steps, batch, program.cores)) for name in COUNTERS},
         latency_cycles=np.zeros((steps, batch)),
         core_packets=np.zeros((program.cores + 1, program.cores), np.int64),
+        readout={pop.name: np.zeros((steps, batch, *pop.shape), np.int64) for pop in program.populations if pop.kind == "readout"},
     )
     state = {pop.name: np.zeros((batch, pop.size), np.int64) for pop in program.populations}
     state.update({(pop.name, "current"): np.zeros((batch, pop.size), np.int64) for pop in program.populations if pop.current_decay is not None})
