@@ -148,14 +148,26 @@ def _cnn_band(ax, table: pd.DataFrame, column: str, std: str | None = None) -> N
 
 
 def plot_loss(table: pd.DataFrame, path: Path) -> Path:
-    """Test MSE against alpha per gain, deviation bars, the CNN mean +- std as a band (Fig. 5)."""
+    """Test MSE against alpha per gain, deviation bars, the CNN mean +- std as a band, the
+    always-forward baseline dashed (Fig. 5). A network that cannot fire (gain 1-alpha at
+    alpha 1) is drawn at the top edge with its value written, so it does not flatten the rest."""
     figure = _figure(6.0, 4.0)
     ax = figure.add_subplot()
     _cnn_band(ax, table, "test_mse_mean", "test_mse_std")
     if "baseline_mse" in table and table["baseline_mse"].notna().any():
         ax.axhline(float(table["baseline_mse"].mean()), color="tab:red", ls="--", lw=1, label="always forward")
-    for gain, snn in table[table["model"] == "lidar-snn"].groupby("gain"):
+    dead = (table["model"] == "lidar-snn") & (table["gain"] == "1-alpha") & (table["alpha"] == 1.0)
+    live = table[~dead]
+    top = 1.15 * float((live["test_mse_mean"] + live["test_mse_std"].fillna(0)).max()) if len(live) else None
+    for gain, snn in table[(table["model"] == "lidar-snn") & ~dead].groupby("gain"):
         ax.errorbar(snn["alpha"], snn["test_mse_mean"], yerr=snn["test_mse_std"].fillna(0), marker="o", capsize=3, label=f"SNN, gain {gain}")
+    for row in table[dead].itertuples():
+        y = top if top is not None and row.test_mse_mean > top else row.test_mse_mean
+        ax.plot([row.alpha], [y], "x", color="tab:orange", clip_on=False)
+        ax.annotate(f"gain 1-alpha, alpha 1: never fires ({row.test_mse_mean:.2f})", (row.alpha, y), textcoords="offset points",
+                    xytext=(-5, -12), ha="right", fontsize=7)
+    if top is not None and top > 0:
+        ax.set_ylim(0, top)
     ax.set_xlabel("LIF membrane decay alpha")
     ax.set_ylabel("test MSE")
     ax.set_title("Test loss against alpha (mean +- std over folds)")
