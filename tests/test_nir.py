@@ -454,3 +454,29 @@ def test_inspect_and_compile_read_nir_time_constants_with_dt(tmp_path, capsys):
     assert rows["conv1_lif"]["alpha"] == pytest.approx(0.75)  # tau = 1 ms / (1 - 0.5) = 2 ms, read at dt 0.5 ms: 1 - 0.5/2
     assert main(["inspect", str(tmp_path / "m.pt"), "--dt", "1e-3"]) == 2
     assert "apply to .nir models only" in capsys.readouterr().err
+
+
+def test_recurrent_cuba_network_with_a_readout_through_compile_and_verify_cli(tmp_path, rng, capsys):
+    """A file a Lava-DL or Rockpool user might bring: a recurrent CUBA hidden layer and a
+    leaky-integrator readout, through the real entry point."""
+    from snnmap.cli import main
+
+    n_in, hidden, out = 6, 8, 3
+    vec = lambda n, v: np.full(n, v, np.float32)  # noqa: E731
+    nodes = {"input": {"type": "Input", "shape": np.array([n_in])},
+             "fc": {"type": "Affine", "weight": (rng.standard_normal((hidden, n_in)) * 2).astype(np.float32), "bias": vec(hidden, 0.1)},
+             "cuba": {"type": "CubaLIF", "tau_syn": vec(hidden, 5e-4), "tau_mem": vec(hidden, 1e-3), "r": vec(hidden, 10.0),
+                      "v_leak": vec(hidden, 0.0), "v_threshold": vec(hidden, 1.0), "w_in": vec(hidden, 1.0)},
+             "w_rec": {"type": "Linear", "weight": (rng.standard_normal((hidden, hidden)) * 0.5).astype(np.float32)},
+             "fc2": {"type": "Affine", "weight": rng.standard_normal((out, hidden)).astype(np.float32), "bias": vec(out, 0.0)},
+             "li": {"type": "LI", "tau": vec(out, 2e-3), "r": vec(out, 20.0), "v_leak": vec(out, 0.0)},
+             "output": {"type": "Output", "shape": np.array([out])}}
+    edges = [("input", "fc"), ("fc", "cuba"), ("cuba", "w_rec"), ("w_rec", "cuba"), ("cuba", "fc2"), ("fc2", "li"), ("li", "output")]
+    path = write_raw(tmp_path / "rnn.nir", nodes, edges)
+    frames = tmp_path / "frames.npz"
+    np.savez(frames, input=(rng.random((60, 2, n_in)) < 0.4).astype(np.float32))
+    assert main(["inspect", str(path)]) == 0
+    assert main(["compile", str(path), "--target", "generic-core", "--input", str(frames), "-o", str(tmp_path / "out")]) == 0
+    assert main(["verify", str(tmp_path / "out"), "--input", str(frames)]) == 0
+    shown = capsys.readouterr().out
+    assert "bit-exact: yes" in shown and "readout_rel_rmse" in (tmp_path / "out" / "quantization.md").read_text()
