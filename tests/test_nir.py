@@ -158,6 +158,8 @@ def test_max_pool_pattern_equals_max_pooling_on_spikes(rng, discretisation):
     (from_torch(build_model("lidar-cnn", seed=0)), "not spiking"),
     (Graph({"a": ir.Input((3,)), "b": ir.Input((2,)), "cat": ir.Concat(), "l": ir.LIF(f32(0.5), f32(1), f32(1)), "output": ir.Output()},
            [Edge("a", "cat", 0), Edge("b", "cat", 1), Edge("cat", "l"), Edge("l", "output")]), "no concatenation"),
+    (Graph({"a": ir.Input((3,)), "fc": ir.Linear(np.eye(3, dtype=np.float32)), "l": ir.LIF(f32(1.0), f32(1), f32(1), alpha_syn=f32(0.5)),
+            "output": ir.Output()}, [Edge("a", "fc"), Edge("fc", "l"), Edge("l", "output")]), "synaptic current needs alpha < 1"),
 ])
 def test_export_refuses_what_nir_cannot_hold(graph, message):
     with pytest.raises(NIRError, match=message):

@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import pytest
 import torch
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from snnmap.compilers.pipeline import compile_graph
 from snnmap.compilers.quantize import QuantizationWarning
@@ -235,3 +235,18 @@ def test_cycles_need_a_delay_and_only_self_recurrence_lowers(rng, tmp_path):
     feedback = Graph({**graph.nodes, "fb": ir.Linear(np.full((4, 4), 0.25, np.float32))}, [*graph.edges, Edge("fc", "fb"), Edge("fb", "l2", delay=1)])
     with pytest.raises(LoweringError, match="recurrent edge fb -> l2: only a Linear or Conv2d that reads 'l2' itself"):
         lower(feedback)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=random_networks())
+def test_random_networks_round_trip_through_nir(case, tmp_path_factory):
+    """Export to NIR and read back is the identity on random graphs, CUBA, recurrent and readout layers included."""
+    from snnmap.frontends.nir import read_nir
+    from snnmap.frontends.nir_export import write_nir
+
+    graph, _, _ = case
+    path = tmp_path_factory.mktemp("nir") / "g.nir"
+    # NIR has no current-based integrate-and-fire (a CubaLIF needs tau_mem < inf): a correct refusal
+    assume(not any(isinstance(n, (ir.LIF, ir.LI)) and n.alpha_syn.any() and (n.alpha == 1).any() for n in graph.nodes.values()))
+    write_nir(graph, path)
+    assert read_nir(path) == graph
