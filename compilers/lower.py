@@ -106,28 +106,29 @@ class _Lowering:
         """A LIF, or an LI readout (a population that never fires: threshold +inf)."""
         shape = self.shapes[name]
         readout = isinstance(node, ir.LI)
+        kind = node.op
         if readout:
             node = ir.LIF(node.alpha, node.gain, np.full((), np.inf, np.float32), alpha_syn=node.alpha_syn)
         if not np.all(node.v_reset == 0):
-            raise LoweringError(f"LIF {name!r} resets to {node.v_reset}; hardware targets reset to 0")
+            raise LoweringError(f"{kind} {name!r} resets to {node.v_reset}; hardware targets reset to 0")
         alphas, current_alphas = np.unique(node.alpha), np.unique(node.alpha_syn)
         if alphas.size != 1 or current_alphas.size != 1:
-            raise LoweringError(f"LIF {name!r} has per-neuron alpha{'' if alphas.size == 1 else '_syn'}; targets take one decay per layer")
+            raise LoweringError(f"{kind} {name!r} has per-neuron {'alpha' if alphas.size != 1 else 'alpha_syn'}; targets take one decay per layer")
         if not 0 <= current_alphas[0] <= 1:
-            raise LoweringError(f"LIF {name!r} has a current decay alpha_syn {current_alphas[0]:g} outside [0, 1]")
+            raise LoweringError(f"{kind} {name!r} has a current decay alpha_syn {current_alphas[0]:g} outside [0, 1]")
         for field in ("gain", "v_threshold"):
             per_channel = _full(getattr(node, field), shape).reshape(shape[0], -1)
             if np.any(per_channel != per_channel[:, :1]):
-                raise LoweringError(f"LIF {name!r} has a {field} that varies within an output channel; targets take one per channel")
+                raise LoweringError(f"{kind} {name!r} has a {field} that varies within an output channel; targets take one per channel")
         if np.any(node.gain < 0) or np.any(node.v_threshold <= 0) or not np.all(np.isfinite(node.alpha)) or (np.isinf(node.v_threshold).any() and not readout):
-            raise LoweringError(f"LIF {name!r} needs gain >= 0, v_threshold > 0 and a finite alpha")
+            raise LoweringError(f"{kind} {name!r} needs gain >= 0, v_threshold > 0 and a finite alpha")
         bias = np.zeros(shape)
         for src in self.graph.inputs_of(name)[0]:
             op = self.graph.nodes[src]
             if not isinstance(op, WEIGHT_OPS):
-                raise LoweringError(f"LIF {name!r} is fed by {self._describe(src)}; a LIF must follow Conv2d, Linear, SumPool2d or AvgPool2d")
+                raise LoweringError(f"{kind} {name!r} is fed by {self._describe(src)}; a LIF must follow Conv2d, Linear, SumPool2d or AvgPool2d")
             if self.shapes[src] != shape:
-                raise LoweringError(f"LIF {name!r} has shape {shape} but its input {src!r} has {self.shapes[src]}")
+                raise LoweringError(f"{kind} {name!r} has shape {shape} but its input {src!r} has {self.shapes[src]}")
             bias += self._weight_op(src, op, name)
         self.populations[name] = Population(name, shape, "readout" if readout else "lif", float(alphas[0]), _full(node.gain, shape),
                                             _full(node.v_threshold, shape), bias, float(current_alphas[0]))

@@ -198,8 +198,11 @@ def quantize(network: SpikingGraph, target: Target, calibration: Mapping[str, np
 
 
 def _relative_rmse(reference: np.ndarray, value: np.ndarray) -> float:
-    scale = float(np.sqrt(np.mean(reference**2)))
-    return float(np.sqrt(np.mean((value - reference) ** 2)) / scale) if scale > 0 else 0.0
+    """RMS(value - reference) / RMS(reference); 0 when both are 0, NaN when only the reference is."""
+    scale, error = float(np.sqrt(np.mean(reference**2))), float(np.sqrt(np.mean((value - reference) ** 2)))
+    if scale == 0:
+        return 0.0 if error == 0 else math.nan
+    return error / scale
 
 
 def quantization_summary(network: SpikingGraph, qgraph: QGraph, inputs: Mapping[str, np.ndarray],
@@ -218,9 +221,8 @@ def quantization_summary(network: SpikingGraph, qgraph: QGraph, inputs: Mapping[
             "population": name,
             "kind": qpop.kind,
             "neurons": qpop.size,
-            "spike_agreement": float((f == q).mean()),
-            "float_rate": float(f.mean()),
-            "quantized_rate": float(q.mean()),
+            **({"spike_agreement": None, "float_rate": None, "quantized_rate": None} if qpop.kind == "readout" else
+               {"spike_agreement": float((f == q).mean()), "float_rate": float(f.mean()), "quantized_rate": float(q.mean())}),
             "saturated": integer_run.saturated[name],
             "membrane_scale_min": float(qpop.scale.min()),
             "membrane_scale_max": float(qpop.scale.max()),
@@ -233,5 +235,5 @@ def quantization_summary(network: SpikingGraph, qgraph: QGraph, inputs: Mapping[
     table = pd.DataFrame(rows)
     for row in table.itertuples():
         if row.saturated:
-            warnings.warn(f"population {row.population!r}: {row.saturated} membrane values hit the state bounds on the calibration inputs", QuantizationWarning, stacklevel=2)
+            warnings.warn(f"population {row.population!r}: {row.saturated} membrane or current values hit the state bounds on the calibration inputs", QuantizationWarning, stacklevel=2)
     return table

@@ -246,7 +246,7 @@ _CURRENT_VECTORS = (
              _SMALL, 4096, [120, -120], [[10, -10], [5, -5]], [[127, -128], [127, -128]]),
     _current("current_wraps", "8-bit current under wrap: 120 + 10 = 130 wraps to -126",
              {**_SMALL, "overflow": "wrap"}, 4096, [120], [[10]], [[-126]]),
-    _current("current_shift", "shift decay n = 1 with the minimum step: 3 -> 3 - 1 = 2, then 1 -> 0",
+    _current("current_shift", "shift decay n = 1: 3 - R(3/2) = 3 - 1 = 2, then 2 - 1 = 1",
              {"decay": "shift"}, 1, [3], [[0], [0]], [[2], [1]]),
 )
 

@@ -117,7 +117,7 @@ class NeuronSpec:
     max_spikes_per_step: int = bounded(1, 65535)
     synaptic_delay: int = bounded(0, 1)
     per_channel_weight_scales: bool
-    synaptic_current: bool
+    synaptic_current: bool = False  # optional in target files, so targets written before CUBA support still load
 
     def __post_init__(self) -> None:
         check_fields(self)

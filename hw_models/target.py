@@ -1,8 +1,9 @@
 """Target descriptions as data: the schema (frozen dataclasses) and the TOML loader.
 
 A target file has the top-level keys `name`, `description` and the tables [chip], [core],
-[neuron], [energy], [timing] and [sources]; every key of every table is required and no
-other key is accepted. [sources] maps a dotted field path (``core.neurons_per_core``, or a
+[neuron], [energy], [timing] and [sources]; every key of every table is required, except
+those with a default (``neuron.synaptic_current``, false: targets written before CUBA
+neurons still load), and no other key is accepted. [sources] maps a dotted field path (``core.neurons_per_core``, or a
 table name such as ``energy``) to its citation; it may be empty. Built-in targets are the
 files in `snnmap.hw_models.targets`, read with importlib.resources.
 """
@@ -291,13 +292,13 @@ def _read_file(path: Path, *, looks_like_name: bool) -> str:
         raise SnnmapError(f"cannot read target file {path}: {exc.strerror}; check that it is readable") from None
 
 
-def _check_keys(where: str, prefix: str, got: Mapping[str, Any], want: list[str]) -> None:
+def _check_keys(where: str, prefix: str, got: Mapping[str, Any], want: list[str], optional: tuple[str, ...] = ()) -> None:
     valid = [prefix + w for w in want] + [p for p in field_paths() if "." in p]
     for key in got:
         if key not in want:
             raise SnnmapError(f"{where}: unknown key {prefix}{key}; {_suggest(prefix + key, valid)}")
     for key in want:
-        if key not in got:
+        if key not in got and key not in optional:
             raise SnnmapError(f"{where}: missing key {prefix}{key}; add it ({_describe(prefix, key)})")
 
 
@@ -329,7 +330,8 @@ def _build(data: dict[str, Any], where: str) -> Target:
         table = data[section]
         if not isinstance(table, dict):
             raise SnnmapError(f"{where}: {section} has type {toml_type(table)}; write it as a table [{section}]")
-        _check_keys(where, f"{section}.", table, [f.name for f in dataclasses.fields(cls)])
+        fields = dataclasses.fields(cls)
+        _check_keys(where, f"{section}.", table, [f.name for f in fields], tuple(f.name for f in fields if f.default is not dataclasses.MISSING))
         try:
             parts[section] = cls(**table)
         except FieldError as exc:

@@ -53,12 +53,20 @@ class _Evaluator:
         for name in self.order:
             node = self.graph.nodes[name]
             args = [_sum(values[s] for s in sources) for sources in self.inputs[name]]
-            recurrent = [self.previous[s] for s in self.delayed[name] if s in self.previous]
+            recurrent = [self.previous[s] if s in self.previous else self._at_rest(s, args[0]) for s in self.delayed[name]]
             if recurrent:
                 args[0] = _sum([args[0], *recurrent])
             values[name] = feeds[name] if isinstance(node, ir.Input) else self._apply(name, node, args)
         self.previous = {s: values[s] for sources in self.delayed.values() for s in sources}
         return values
+
+    def _at_rest(self, name: str, like: torch.Tensor) -> torch.Tensor:
+        """A recurrent source's value before the first step: its output on all-zero input
+        (a weight layer's bias; the network starts from zero spikes)."""
+        bias = self.params[name].get("bias")
+        if bias is None:
+            return torch.zeros_like(like)
+        return torch.zeros_like(like) + bias.reshape((-1,) + (1,) * (like.ndim - 2))
 
     def _apply(self, name: str, node: ir.Node, args: list[torch.Tensor]) -> torch.Tensor:
         p = self.params[name]

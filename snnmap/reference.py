@@ -164,8 +164,9 @@ class IntegerRun:
 
     spikes: dict[str, np.ndarray]
     membrane: dict[str, np.ndarray]
-    saturated: dict[str, int]  # neuron-steps whose membrane left the state range (clipped or wrapped), per population
+    saturated: dict[str, int]  # neuron-steps whose membrane or current left the state range (clipped or wrapped), per population
     readout: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # readout membranes [T, B, *shape], int64
+    current: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # final synaptic currents [B, *shape] of CUBA layers
 
 
 def projection_current(p: Projection, x: torch.Tensor, dst_shape: tuple[int, ...]) -> torch.Tensor:
@@ -179,7 +180,7 @@ def run_reference(network: QGraph, inputs: Mapping[str, np.ndarray]) -> IntegerR
     check_inputs(network.inputs, inputs)
     spec = network.spec
     values = {k: torch.from_numpy(quantize_input(network.inputs[k], v).astype(np.float64)) for k, v in inputs.items()}
-    spikes, membrane, saturated, readout = {}, {}, {}, {}
+    spikes, membrane, saturated, readout, currents = {}, {}, {}, {}, {}
     for name, pop in network.populations.items():
         threshold, bias = torch.from_numpy(pop.threshold), torch.from_numpy(pop.bias)
         current = _layer_current(network, name, values, projection_current) + bias
@@ -200,4 +201,7 @@ def run_reference(network: QGraph, inputs: Mapping[str, np.ndarray]) -> IntegerR
                 v, counts[t], outside = integer_update(spec, pop.decay, threshold, v, drive)
             saturated[name] += int(outside.sum())
         values[name], spikes[name], membrane[name] = counts.to(torch.float64), counts.numpy(), v.numpy()
-    return IntegerRun({n: s.astype(spec.spike_dtype) for n, s in spikes.items()}, membrane, saturated, {n: r.numpy() for n, r in readout.items()})
+        if pop.current_decay is not None:
+            currents[name] = i.numpy()
+    return IntegerRun({n: s.astype(spec.spike_dtype) for n, s in spikes.items()}, membrane, saturated,
+                      {n: r.numpy() for n, r in readout.items()}, currents)

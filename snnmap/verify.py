@@ -37,13 +37,13 @@ class Verdict:
         if self.mismatch is None:
             return head
         m = self.mismatch
-        where = {"spike": f"timestep {m.timestep}", "readout": f"timestep {m.timestep} readout membrane"}.get(m.what, "final membrane")
+        where = {"spike": f"timestep {m.timestep}", "readout": f"timestep {m.timestep} readout membrane"}.get(m.what, f"final {m.what}")
         return f"{head}\nfirst mismatch: {where}, sample {m.sample}, layer {m.layer}, neuron {m.neuron}: simulator {m.simulator}, reference {m.reference}"
 
 
 def compare(trace: Trace, reference: IntegerRun, layers: list[str]) -> Verdict:
-    """Compare spikes (and readout membranes) at every step and final membranes; report the
-    earliest difference (earliest timestep, then layer order, then neuron)."""
+    """Compare spikes (and readout membranes) at every step, then final membranes and CUBA
+    currents; report the earliest difference (earliest timestep, then layer order, then neuron)."""
     first: Mismatch | None = None
     steps, batch = next(iter(reference.spikes.values())).shape[:2]
     for layer in layers:
@@ -53,14 +53,15 @@ def compare(trace: Trace, reference: IntegerRun, layers: list[str]) -> Verdict:
         if differ.size and (first is None or not isinstance(first.timestep, int) or differ[0][0] < first.timestep):
             t, b, *neuron = (int(i) for i in differ[0])
             first = Mismatch(t, b, layer, tuple(neuron), "readout" if readout else "spike", int(ours[(t, b, *neuron)]), int(theirs[(t, b, *neuron)]))
-    if first is None:
+    finals = [("membrane", trace.membrane, reference.membrane), ("current", trace.current, reference.current)]
+    for what, ours_final, theirs_final in finals:
         for layer in layers:
-            differ = np.argwhere(trace.membrane[layer] != reference.membrane[layer])
+            if first is not None or layer not in theirs_final:
+                continue
+            differ = np.argwhere(ours_final[layer] != theirs_final[layer])
             if differ.size:
                 b, *neuron = (int(i) for i in differ[0])
-                first = Mismatch("final", b, layer, tuple(neuron), "membrane", int(trace.membrane[layer][(b, *neuron)]),
-                                 int(reference.membrane[layer][(b, *neuron)]))
-                break
+                first = Mismatch("final", b, layer, tuple(neuron), what, int(ours_final[layer][(b, *neuron)]), int(theirs_final[layer][(b, *neuron)]))
     neurons = sum(reference.spikes[layer][0, 0].size for layer in layers) * steps * batch
     spikes = int(sum(int(reference.spikes[layer].sum()) for layer in layers))
     return Verdict(first is None, steps, batch, neurons, spikes, first)

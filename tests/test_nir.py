@@ -377,6 +377,21 @@ def test_if_threshold_cubalif_scale_fan_in_and_subgraphs(tmp_path, rng):
     assert run_graph(graph, {"input": rng.random((10, 2, n)).astype(np.float32)}).outputs["output"].shape == (10, 2, n)
 
 
+def test_a_scale_before_a_recurrent_neuron_scales_only_its_feed_forward_input(rng):
+    nodes, edges = mlp(rng)
+    nodes |= {"scale": {"type": "Scale", "scale": np.full(4, 3.0, np.float32)}, "w_rec": {"type": "Linear", "weight": np.eye(4, dtype=np.float32)}}
+    edges = [("input", "fc"), ("fc", "scale"), ("scale", "lif"), ("lif", "w_rec"), ("w_rec", "lif"), ("lif", "output")]
+    graph = from_nir({"type": "NIRGraph", "nodes": nodes, "edges": edges})
+    assert isinstance(graph.nodes["scale"], ir.Linear) and graph.nodes["lif"].gain == 1
+    x = rng.random((20, 2, 6)).astype(np.float32)
+    v, s, expected = np.zeros((2, 4)), np.zeros((2, 4)), []
+    for t in range(20):
+        v = 0.9 * v + 3.0 * (x[t] @ nodes["fc"]["weight"].T + nodes["fc"]["bias"]) + s
+        s = (v >= 1.0).astype(np.float64)
+        v, expected = v * (1 - s), [*expected, s]
+    np.testing.assert_array_equal(run_graph(graph, {"input": x}).outputs["output"], np.array(expected, np.float32))
+
+
 def test_in_memory_graph_with_torch_tensors(rng):
     nodes, edges = mlp(rng)
     nodes = {k: {f: torch.from_numpy(v) if isinstance(v, np.ndarray) else v for f, v in node.items()} for k, node in nodes.items()}
@@ -412,6 +427,8 @@ def _bad_files(tmp_path, rng):
                               edges + [("input", "fc2"), ("fc2", "lif")]), "'lif'.*v_leak.*not fed by one layer"
     yield "euler alpha < 0", write_raw(tmp_path / "dt.nir", {**nodes, "lif": lif((4,), tau=5e-5)}, edges), "'lif'.*outside \\[0, 1\\]"
     cuba = {"type": "CubaLIF", "tau_syn": np.full(4, 5e-5), "tau_mem": np.full(4, 1e-3), "r": np.ones(4), "v_leak": np.zeros(4), "v_threshold": np.ones(4)}
+    leaky_cuba = {**cuba, "tau_syn": np.full(4, 5e-4), "v_leak": np.full(4, 0.1)}
+    yield "v_leak through a current", write_raw(tmp_path / "cl.nir", {**nodes, "lif": leaky_cuba}, edges), "'lif' \\(CubaLIF\\): v_leak .*synaptic current"
     yield "euler alpha_syn < 0", write_raw(tmp_path / "cu.nir", {**nodes, "lif": cuba}, edges), "'lif' \\(CubaLIF\\).*alpha_syn .*outside"
     yield "no input shape", write_raw(tmp_path / "i.nir", {**nodes, "input": {"type": "Input"}}, edges), "'input'.*no shape"
     yield "missing field", write_raw(tmp_path / "m.nir", {**nodes, "fc": {"type": "Affine", "bias": np.zeros(4)}}, edges), "'fc' has no 'weight'"
@@ -423,7 +440,7 @@ def test_every_bad_file_is_one_line_naming_the_problem(tmp_path, rng):
         with pytest.raises(NIRError, match=message) as caught:
             read_nir(path)
         assert "\n" not in str(caught.value), label
-    assert len(cases) == 17
+    assert len(cases) == 18
 
 
 def test_export_command_and_cli_errors(tmp_path, capsys, lidar_graph):

@@ -46,9 +46,11 @@ def assert_bit_exact(program, qgraph, inputs):
     for name in ref.spikes:
         np.testing.assert_array_equal(trace.spikes[name], ref.spikes[name], err_msg=f"spikes of {name}")
         np.testing.assert_array_equal(trace.membrane[name], ref.membrane[name], err_msg=f"membrane of {name}")
-    assert set(trace.readout) == set(ref.readout)
+    assert set(trace.readout) == set(ref.readout) and set(trace.current) == set(ref.current)
     for name in ref.readout:
         np.testing.assert_array_equal(trace.readout[name], ref.readout[name], err_msg=f"readout of {name}")
+    for name in ref.current:
+        np.testing.assert_array_equal(trace.current[name], ref.current[name], err_msg=f"synaptic current of {name}")
     return trace, ref
 
 
@@ -217,6 +219,12 @@ def test_recurrent_and_cuba_layers_lower_exactly_and_run_bit_exactly(rng):
     from snnmap.reports.counting import sops_from_spikes
 
     assert trace.counters["sops"].sum() == sops_from_spikes(compiled.qgraph, ref.spikes, fresh)[0]  # recurrent SOPs counted once per spike
+    from snnmap.verify import compare
+
+    assert set(ref.current) == {"l1"} and compare(trace, ref, list(ref.spikes)).exact
+    trace.current["l1"][0].flat[0] += 1
+    verdict = compare(trace, ref, list(ref.spikes))
+    assert not verdict.exact and verdict.mismatch.what == "current" and "final current" in verdict.line()
 
 
 def test_cycles_need_a_delay_and_only_self_recurrence_lowers(rng, tmp_path):
@@ -250,3 +258,19 @@ def test_random_networks_round_trip_through_nir(case, tmp_path_factory):
     assume(not any(isinstance(n, (ir.LIF, ir.LI)) and n.alpha_syn.any() and (n.alpha == 1).any() for n in graph.nodes.values()))
     write_nir(graph, path)
     assert read_nir(path) == graph
+
+
+def test_a_recurrent_layers_bias_drives_the_first_step_too():
+    """Before the first step the network has emitted no spikes, so a recurrent Linear gives its bias (as snnTorch's RLeaky)."""
+    from snnmap.compilers.lower import lower
+    from snnmap.interpreter import run_graph
+    from snnmap.reference import run_float
+
+    f = lambda v: np.asarray(v, np.float32)  # noqa: E731
+    nodes = {"x": ir.Input((2,)), "fc": ir.Linear(np.zeros((2, 2), np.float32)), "l": ir.LIF(f(0.5), f(1.0), f(0.5)),
+             "rec": ir.Linear(np.zeros((2, 2), np.float32), f([0.8, 0.3])), "out": ir.Output()}
+    graph = Graph(nodes, [Edge("x", "fc"), Edge("fc", "l"), Edge("l", "rec"), Edge("rec", "l", delay=1), Edge("l", "out")])
+    x = np.zeros((3, 1, 2), np.float32)
+    ours = run_graph(graph, {"x": x}).outputs["out"][:, 0]
+    np.testing.assert_array_equal(ours, [[1, 0], [1, 0], [1, 1]])  # 0.3, then 0.15 + 0.3 = 0.45, then 0.525
+    np.testing.assert_array_equal(run_float(lower(graph), {"x": x}).spikes["l"][:, 0], ours)

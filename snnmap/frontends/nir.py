@@ -27,7 +27,7 @@ CubaLIF        LIF with a synaptic current: ``tau_syn di/dt = -i + w_in I``, the
                on i; each stage discretised as LIF's, current first (the new current
                drives the membrane, as snnTorch's Synaptic): alpha_syn from tau_syn,
                alpha from tau_mem, gain = (1 - alpha) r (1 - alpha_syn) w_in; tau_syn = dt
-               (euler) or 0 (exact) is a plain LIF; v_leak as LIF
+               (euler) or 0 (exact) is a plain LIF; v_leak as LIF, without current memory only
 Threshold      LIF with alpha = 0, gain = 1 (it forgets every step)
 Scale          folded into the gain of the neurons it alone feeds, else a diagonal Linear
 NIRGraph       flattened: inner nodes are named ``outer.inner``
@@ -44,7 +44,8 @@ one-timestep delay: searching depth-first from the inputs, each edge that closes
 becomes a recurrent edge (``Edge.delay = 1``); it must enter a neuron. Delay has no IR
 counterpart and is an error.
 Norse's LIFCell is a CubaLIF whose membrane reads the current of the step before; its
-export carries no such delay, so it imports with snnTorch's order (see the README).
+export carries no such delay, so it imports with snnTorch's order (see the README's NIR
+section).
 """
 
 from __future__ import annotations
@@ -346,6 +347,9 @@ class _Builder:
         """Same-step consumers of ``name`` (recurrent edges excluded)."""
         return [b for a, b, _ in self.edges if a == name and (a, b) not in self.delayed]
 
+    def _recurrent_into(self, name: str) -> bool:
+        return any(b == name for _, b in self.delayed)
+
     def _mark_cycles(self) -> None:
         """NIR reads a cycle as a one-timestep delay: depth-first from the inputs (file
         order), every edge back onto the current path closes a cycle and becomes a
@@ -549,6 +553,9 @@ class _Builder:
         gain = np.where(np.abs(gain - 1) <= 4 * self._eps(node), 1.0, gain)
         drive = None
         if np.any(leak != 0):
+            if np.any(alpha_syn[leak != 0] != 0):
+                raise NIRError(f"node {name!r} ({kind}): v_leak is not 0 on neurons with a synaptic current; snnmap neurons rest at 0 "
+                               "and a bias would pass through the current's filter, so only tau_syn = dt (no current memory) folds it")
             if np.any(gain[leak != 0] == 0):
                 raise NIRError(f"node {name!r} ({kind}): v_leak is not 0 where the input gain is 0; snnmap neurons rest at 0")
             drive = np.divide((1 - alpha) * leak, gain, out=np.zeros(shape), where=leak != 0)
@@ -640,7 +647,7 @@ class _Builder:
         for name in [k for k, v in self.nodes.items() if v["type"] == "Scale"]:
             scale = _array(self.nodes[name].get("scale"), name, "scale")
             consumers = self.dst(name)
-            if consumers and all(self.kind(c) in NEURONS and self.src(c) == [name] for c in consumers):
+            if consumers and all(self.kind(c) in NEURONS and self.src(c) == [name] and not self._recurrent_into(c) for c in consumers):
                 for c in consumers:
                     self.nodes[c]["_scale"] = scale * _array(self.nodes[c].get("_scale", 1.0), c, "_scale")
                 self._bypass(name)

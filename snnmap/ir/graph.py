@@ -26,7 +26,8 @@ class Edge:
     """Data flows from ``src`` into input ``port`` of ``dst`` (ports matter for Concat).
 
     ``delay`` 1 makes it a recurrent edge: ``dst`` at step k reads ``src``'s value of step
-    k - 1 (zero at step 0), so it may close a cycle; it must end in a LIF.
+    k - 1 (at step 0, ``src`` on all-zero input: a weight layer's bias), so it may close a
+    cycle; it must end in a LIF.
     """
 
     src: str

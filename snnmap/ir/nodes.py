@@ -22,7 +22,8 @@ Per-timestep semantics, with ``x`` the node's input at step k:
 
 A node with several incoming edges on the same port receives their sum (NIR's fan-in).
 A recurrent edge (``Edge.delay = 1``, into a LIF) adds its source's value of the previous
-step (zero at the first), so a graph may have cycles as long as each passes such an edge.
+step (at the first step, the source on zero input: a weight layer's bias, as snnTorch's
+RLeaky computes it), so a graph may have cycles as long as each passes such an edge.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ Everything is vectorised over events with numpy (``np.repeat`` to expand CSR row
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -42,6 +42,7 @@ class Trace:
     latency_cycles: np.ndarray
     core_packets: np.ndarray
     readout: dict[str, np.ndarray]  # every step's membrane ``[T, B, *shape]`` of the readout populations
+    current: dict[str, np.ndarray] = field(default_factory=dict)  # final synaptic currents ``[B, *shape]`` of CUBA populations
 
 
 def _expand(indptr: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -189,6 +190,7 @@ def simulate(program: Program, inputs: Mapping[str, np.ndarray]) -> Trace:
         dense_inputs = {n: quantized[n][t] for n, port in ports.items() if port.encoding == "dense"}
         machine.step(t, spike_inputs, dense_inputs, state, out)
     out.membrane.update({pop.name: state[pop.name].reshape(batch, *pop.shape) for pop in program.populations})
+    out.current.update({pop.name: state[pop.name, "current"].reshape(batch, *pop.shape) for pop in program.populations if pop.current_decay is not None})
     sender = np.where(machine.route_sender >= 0, machine.route_sender, program.cores)
     np.add.at(out.core_packets, (sender, program.route_core), machine.route_use)
     return out

@@ -3,7 +3,7 @@
 Results folder (the driver is its only writer; every file is written atomically)::
 
     sweep.json            {"format": "snnmap-sweep", "version": 1, "data": {"path", "manifest_sha256"},
-                           "folds", "split_seed", "settings": {epochs, window, batch, lr, seed, init_rate}}
+                           "folds", "split_seed", "settings": {epochs, window, batch, lr, seed, init_rate, loss}}
     runs.csv              one row per finished run (RUN_COLUMNS, then ops_<layer> per layer),
                           rewritten after each run finishes
     models/<run_id>.pt    the trained model (snnmap model file; metrics in its metadata)
@@ -136,6 +136,8 @@ def _check_config(results: Path, config: dict) -> None:
             mine, theirs = config[key], old.get(key)
             if key == "data":
                 mine, theirs = mine["manifest_sha256"], (theirs or {}).get("manifest_sha256")
+            if key == "settings" and isinstance(theirs, dict) and "loss" not in theirs:
+                theirs = {**theirs, "loss": "spikes"}  # written before --loss existed, when the SNN trained on spikes
             if mine != theirs:
                 detail = "" if key == "data" else f": folder has {theirs}, this run {mine}"
                 raise SnnmapError(f"{results} holds a sweep with another {label}{detail}; rerun with the same settings to resume or choose a new -o folder")

@@ -33,8 +33,9 @@ Initialisation: PyTorch's default init leaves the LIF layers below threshold (wi
 never learns to fire. So the SNN's weights are first rescaled per layer to fire at
 ``init_rate`` (default 0.1) on a few training windows
 (:func:`~snnmap.models.scale_to_spike`, a data-dependent init in the spirit of LSUV), and
-then the output layer's bias is shifted so each output fires as often as its label is +1
-on those windows (the label prior; as a classifier's bias is set to the class prior).
+then one shift of the output layer's bias makes the outputs fire, on average, as often as
+their labels are +1 on those windows (the label prior, as a classifier's bias is set to
+the class prior).
 
 Evaluation runs the network over each whole test sequence from zero state (all test
 sequences at once, zero-padded at the end and masked, which leaves a causal network's
