@@ -20,7 +20,7 @@ from snntorch.import_nir import import_from_nir
 
 from snnmap.cli import main
 from snnmap.compilers.pipeline import compile_graph
-from snnmap.frontends.nir import NIRError, from_nir, read_nir
+from snnmap.frontends.nir import from_nir, read_nir
 from snnmap.frontends.nir_export import to_nir
 from snnmap.hw_models import load_target
 from snnmap.interpreter import run_graph
