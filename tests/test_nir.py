@@ -382,7 +382,8 @@ def test_a_scale_before_a_recurrent_neuron_scales_only_its_feed_forward_input(rn
     nodes |= {"scale": {"type": "Scale", "scale": np.full(4, 3.0, np.float32)}, "w_rec": {"type": "Linear", "weight": np.eye(4, dtype=np.float32)}}
     edges = [("input", "fc"), ("fc", "scale"), ("scale", "lif"), ("lif", "w_rec"), ("w_rec", "lif"), ("lif", "output")]
     graph = from_nir({"type": "NIRGraph", "nodes": nodes, "edges": edges})
-    assert isinstance(graph.nodes["scale"], ir.Linear) and graph.nodes["lif"].gain == 1
+    assert "scale" not in graph.nodes and graph.nodes["lif"].gain == 1  # folded into fc's rows instead
+    np.testing.assert_allclose(graph.nodes["fc"].weight, 3 * nodes["fc"]["weight"])
     x = rng.random((20, 2, 6)).astype(np.float32)
     v, s, expected = np.zeros((2, 4)), np.zeros((2, 4)), []
     for t in range(20):
@@ -390,6 +391,14 @@ def test_a_scale_before_a_recurrent_neuron_scales_only_its_feed_forward_input(rn
         s = (v >= 1.0).astype(np.float64)
         v, expected = v * (1 - s), [*expected, s]
     np.testing.assert_array_equal(run_graph(graph, {"input": x}).outputs["output"], np.array(expected, np.float32))
+    from snnmap.compilers.pipeline import compile_graph
+    from snnmap.hw_models import load_target
+    from snnmap.reference import run_reference
+    from snnmap.sim import simulate
+    from snnmap.verify import compare
+
+    compiled = compile_graph(graph, load_target("generic-core"), {"input": x})
+    assert compare(simulate(compiled.program, {"input": x}), run_reference(compiled.qgraph, {"input": x}), ["lif"]).exact
 
 
 def test_in_memory_graph_with_torch_tensors(rng):

@@ -29,7 +29,8 @@ CubaLIF        LIF with a synaptic current: ``tau_syn di/dt = -i + w_in I``, the
                alpha from tau_mem, gain = (1 - alpha) r (1 - alpha_syn) w_in; tau_syn = dt
                (euler) or 0 (exact) is a plain LIF; v_leak as LIF, without current memory only
 Threshold      LIF with alpha = 0, gain = 1 (it forgets every step)
-Scale          folded into the gain of the neurons it alone feeds, else a diagonal Linear
+Scale          folded into the gain of the neurons it alone feeds, else into the rows of the
+               Affine/Linear that alone feeds it, else a diagonal Linear
 NIRGraph       flattened: inner nodes are named ``outer.inner``
 =============  =================================================================
 
@@ -647,9 +648,17 @@ class _Builder:
         for name in [k for k, v in self.nodes.items() if v["type"] == "Scale"]:
             scale = _array(self.nodes[name].get("scale"), name, "scale")
             consumers = self.dst(name)
+            sources = self.src(name)
+            layer = self.nodes[sources[0]] if len(sources) == 1 and self.dst(sources[0]) == [name] else {}
             if consumers and all(self.kind(c) in NEURONS and self.src(c) == [name] and not self._recurrent_into(c) for c in consumers):
                 for c in consumers:
                     self.nodes[c]["_scale"] = scale * _array(self.nodes[c].get("_scale", 1.0), c, "_scale")
+                self._bypass(name)
+            elif layer.get("type") in ("Affine", "Linear") and scale.ndim == 1:  # e.g. before a recurrent neuron: scale the layer's rows
+                for field in ("weight", "bias"):
+                    if layer.get(field) is not None:
+                        value = _f32(layer[field], sources[0], field)
+                        layer[field] = value * (scale[:, None] if field == "weight" else scale)
                 self._bypass(name)
             elif scale.ndim == 1:
                 self.nodes[name] = {"type": "Linear", "weight": np.diag(scale)}
