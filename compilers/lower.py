@@ -1,8 +1,8 @@
 """Lowering: float IR Graph -> SpikingGraph (populations fed by projections).
 
 Every LIF becomes a population fed by the weight layers (Conv2d, Linear, SumPool2d,
-AvgPool2d) that sum into it, and by a Linear or Conv2d on its own spikes through a
-recurrent edge (a projection with delay 1); an LI becomes a ``readout`` population, a LIF
+AvgPool2d) that sum into it, and by a Linear or Conv2d on its own or a later layer's
+spikes through a recurrent edge (a projection with delay 1); an LI becomes a ``readout`` population, a LIF
 that never fires whose membrane is the output; a MaxPool2d on spikes becomes a population of OR neurons
 (unit weights, threshold 1, alpha 0: on binary input, ``sum >= 1`` is the max); Flatten
 and Concat become index maps inside the projections. What hardware cannot run is an
@@ -40,6 +40,7 @@ class _Lowering:
         self.populations: dict[str, Population] = {}
         self.projections: list[Projection] = []
         self.origins: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self.recurrent: list[tuple[str, str]] = []  # (delayed source, LIF), lowered last
         self.encodings = encodings
 
     def run(self) -> SpikingGraph:
@@ -65,6 +66,7 @@ class _Lowering:
                     pass  # consumed by the LIF or pool that reads them
                 case _:
                     raise LoweringError(f"node {name!r} ({node.op}) cannot be mapped to hardware")
+        self._recurrent_edges()
         self._check_consumers()
         metadata = dict(self.graph.metadata)
         return SpikingGraph(self.inputs, self.populations, tuple(self.projections), outputs, metadata)
@@ -133,14 +135,24 @@ class _Lowering:
         self.populations[name] = Population(name, shape, "readout" if readout else "lif", float(alphas[0]), _full(node.gain, shape),
                                             _full(node.v_threshold, shape), bias, float(current_alphas[0]))
         self._add_source(name)
-        for src in self.graph.delayed_inputs_of(name):
+        self.recurrent += [(src, name) for src in self.graph.delayed_inputs_of(name)]
+
+    def _recurrent_edges(self) -> None:
+        """Delayed projections, once every population exists: a Linear or Conv2d on spikes of
+        the same or a later population (feedback), closing a cycle."""
+        order = {name: i for i, name in enumerate(self.populations)}
+        for src, name in self.recurrent:
             op = self.graph.nodes[src]
-            if not isinstance(op, (ir.Conv2d, ir.Linear)) or self.graph.inputs_of(src) != [[name]]:
-                raise LoweringError(f"recurrent edge {src} -> {name}: only a Linear or Conv2d that reads {name!r} itself may feed it back "
-                                    "(self-recurrence); longer cycles are not supported")
+            if not isinstance(op, (ir.Conv2d, ir.Linear)):
+                raise LoweringError(f"recurrent edge {src} -> {name}: a delayed input must be a Linear or Conv2d on spikes, not {self._describe(src)}")
             first = len(self.projections)
-            bias += self._weight_op(src, op, name)  # in place: the population holds this array
-            self.projections[first:] = [dataclasses.replace(p, delay=1) for p in self.projections[first:]]
+            self.populations[name].bias[...] += self._weight_op(src, op, name)
+            added = self.projections[first:]
+            early = [p.src for p in added if order.get(p.src, -1) < order[name]]
+            if early:
+                raise LoweringError(f"recurrent edge {src} -> {name}: it reads {early[0]!r}, which comes before {name!r}, so the delay "
+                                    "closes no cycle; use delay 0 for a feed-forward edge")
+            self.projections[first:] = [dataclasses.replace(p, delay=1) for p in added]
 
     def _maxpool(self, name: str, node: ir.MaxPool2d) -> None:
         (src,) = self._single_source(name)

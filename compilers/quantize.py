@@ -109,7 +109,7 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
     if not readout:
         room = np.minimum(room, spec.threshold_max / threshold)
     room = np.minimum(room, np.where(bias > 0, spec.bias_max / np.where(bias > 0, bias, 1), np.inf))
-    if not spec.per_channel_weight_scales:
+    if not spec.per_channel_weight_scales or any(p.op == "sumpool" for p in projections):  # a pooling weight is one scalar for all channels
         live = drive > 0
         drive = np.full(channels, drive.max())
         room = np.full(channels, room[live].min() if live.any() else room.min())

@@ -1,6 +1,7 @@
 """PyTorch references over a SpikingGraph (float) or a QGraph (integer), dense per layer.
 
-Both evaluate the network layer by layer, vectorised over batch and time: every
+Both evaluate the network layer by layer, vectorised over batch and time (a network with
+feedback from a later layer takes repeated passes, see :func:`_passes`): every
 projection is one torch op (linear, conv2d, or a sum pool) on the source's spikes of
 all steps and samples at once, in float64 — exact for the integer path, whose values stay far below
 2**53. The integer neuron update implements the NeuronSpec docstring
@@ -48,27 +49,47 @@ class FloatRun:
     readout: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
 
-def _layer_current(network: SpikingGraph | QGraph, name: str, values: Mapping[str, torch.Tensor], contribution) -> torch.Tensor:
-    """Same-step input current ``[T, B, *shape]`` of population ``name`` for every step at
-    once (zero synaptic delay and a feed-forward graph make layer-major evaluation exact;
-    recurrent projections are added step by step, see :func:`_recurrent`)."""
+def _layer_current(network: SpikingGraph | QGraph, name: str, values: Mapping[str, torch.Tensor], contribution,
+                   feedback: Mapping[str, torch.Tensor] | None = None) -> torch.Tensor:
+    """Input current ``[T, B, *shape]`` of population ``name`` for every step at once:
+    zero synaptic delay and a feed-forward order make layer-major evaluation exact. A
+    delayed projection onto itself is added step by step (:func:`_recurrent`); one from a
+    later population (feedback, a longer cycle) reads ``feedback``, that population's
+    spikes from the previous pass, one step late (see :func:`_passes`)."""
     shape = network.populations[name].shape
     steps, batch = next(iter(values.values())).shape[:2]
     total = None
     for p in network.into(name):
-        if p.delay:
+        if p.delay and (p.src == name or feedback is None):
             continue
-        x = values[p.src].reshape(steps * batch, *network.source_shape(p.src))
-        part = contribution(p, x, shape)
+        x = values[p.src] if not p.delay else torch.cat([torch.zeros_like(feedback[p.src][:1]), feedback[p.src][:-1]])
+        part = contribution(p, x.reshape(steps * batch, *network.source_shape(p.src)), shape)
         total = part if total is None else total + part
     return total.reshape(steps, batch, *shape)
 
 
+def _passes(network: SpikingGraph | QGraph, steps: int, run_pass) -> None:
+    """Call ``run_pass(feedback) -> spikes per population`` until it is exact.
+
+    Without feedback projections (delayed, from a later population) one pass is exact.
+    With them, each pass feeds the previous pass's spikes back one step late; spikes up to
+    step k are right after k + 1 passes, and a pass that reproduces its input is the
+    unique causal solution, so the loop stops there (at most ``steps + 1`` passes).
+    """
+    feedback = None
+    cyclic = any(p.delay and p.src != p.dst for p in network.projections)
+    for _ in range(steps + 1):
+        spikes = run_pass(feedback)
+        if not cyclic or (feedback is not None and all(torch.equal(spikes[n], feedback[n]) for n in spikes)):
+            return
+        feedback = spikes
+
+
 def _recurrent(network: SpikingGraph | QGraph, name: str, contribution):
     """``previous spikes [B, *shape] -> their current into the next step`` for a population's
-    recurrent projections (onto itself), or None without any."""
+    recurrent projections onto itself, or None without any."""
     shape = network.populations[name].shape
-    loops = [p for p in network.into(name) if p.delay]
+    loops = [p for p in network.into(name) if p.delay and p.src == name]
     if not loops:
         return None
     return lambda spikes: sum(contribution(p, spikes, shape) for p in loops)
@@ -79,12 +100,15 @@ def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatR
     spike ``V >= theta``, reset V to 0. The peak per channel covers V and, for a CUBA layer,
     ``gain*I`` (the current register holds the same units)."""
     check_inputs(network.inputs, inputs)
-    values = {k: torch.as_tensor(np.asarray(v, np.float64)) for k, v in inputs.items()}
-    peak, readout = {}, {}
-    with torch.no_grad():
+    given = {k: torch.as_tensor(np.asarray(v, np.float64)) for k, v in inputs.items()}
+    values, peak, readout = dict(given), {}, {}
+
+    def run_pass(feedback):
+        values.clear()
+        values.update(given)
         for name, pop in network.populations.items():
             gain, threshold, bias = (torch.from_numpy(a) for a in (pop.gain, pop.v_threshold, pop.bias))
-            current = _layer_current(network, name, values, apply_projection) + bias
+            current = _layer_current(network, name, values, apply_projection, feedback) + bias
             recurrent = _recurrent(network, name, apply_projection)
             v = torch.zeros_like(current[0])
             spikes = torch.empty_like(current)
@@ -104,6 +128,10 @@ def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatR
                 if pop.kind == "readout":
                     readout.setdefault(name, torch.empty_like(current))[t] = state
             values[name], peak[name] = spikes, largest.numpy()
+        return {n: values[n] for n in network.populations}
+
+    with torch.no_grad():
+        _passes(network, next(iter(given.values())).shape[0], run_pass)
     return FloatRun({n: values[n].numpy().astype(np.uint8) for n in network.populations}, peak, {n: r.numpy() for n, r in readout.items()})
 
 
@@ -179,29 +207,36 @@ def run_reference(network: QGraph, inputs: Mapping[str, np.ndarray]) -> IntegerR
     """Run the QGraph bit-exactly per its NeuronSpec from zero membranes, layer by layer."""
     check_inputs(network.inputs, inputs)
     spec = network.spec
-    values = {k: torch.from_numpy(quantize_input(network.inputs[k], v).astype(np.float64)) for k, v in inputs.items()}
-    spikes, membrane, saturated, readout, currents = {}, {}, {}, {}, {}
-    for name, pop in network.populations.items():
-        threshold, bias = torch.from_numpy(pop.threshold), torch.from_numpy(pop.bias)
-        current = _layer_current(network, name, values, projection_current) + bias
-        recurrent = _recurrent(network, name, projection_current)
-        v = i = torch.zeros_like(current[0])
-        counts = torch.empty_like(current)
-        saturated[name] = 0
-        for t in range(current.shape[0]):
-            drive = current[t] if recurrent is None or t == 0 else current[t] + recurrent(counts[t - 1].to(torch.float64))
+    given = {k: torch.from_numpy(quantize_input(network.inputs[k], v).astype(np.float64)) for k, v in inputs.items()}
+    values, spikes, membrane, saturated, readout, currents = dict(given), {}, {}, {}, {}, {}
+
+    def run_pass(feedback):
+        values.clear()
+        values.update(given)
+        for name, pop in network.populations.items():
+            threshold, bias = torch.from_numpy(pop.threshold), torch.from_numpy(pop.bias)
+            current = _layer_current(network, name, values, projection_current, feedback) + bias
+            recurrent = _recurrent(network, name, projection_current)
+            v = i = torch.zeros_like(current[0])
+            counts = torch.empty_like(current)
+            saturated[name] = 0
+            for t in range(current.shape[0]):
+                drive = current[t] if recurrent is None or t == 0 else current[t] + recurrent(counts[t - 1].to(torch.float64))
+                if pop.current_decay is not None:
+                    i, clipped = integer_current(spec, pop.current_decay, i, drive)
+                    drive, saturated[name] = i, saturated[name] + int(clipped.sum())
+                if pop.kind == "readout":  # NeuronSpec: a readout skips fire and reset
+                    v, outside = integer_bound(spec, integer_leak(spec, pop.decay, v) + drive)
+                    counts[t] = 0
+                    readout.setdefault(name, torch.empty_like(current))[t] = v
+                else:
+                    v, counts[t], outside = integer_update(spec, pop.decay, threshold, v, drive)
+                saturated[name] += int(outside.sum())
+            values[name], spikes[name], membrane[name] = counts.to(torch.float64), counts.numpy(), v.numpy()
             if pop.current_decay is not None:
-                i, clipped = integer_current(spec, pop.current_decay, i, drive)
-                drive, saturated[name] = i, saturated[name] + int(clipped.sum())
-            if pop.kind == "readout":  # NeuronSpec: a readout skips fire and reset
-                v, outside = integer_bound(spec, integer_leak(spec, pop.decay, v) + drive)
-                counts[t] = 0
-                readout.setdefault(name, torch.empty_like(current))[t] = v
-            else:
-                v, counts[t], outside = integer_update(spec, pop.decay, threshold, v, drive)
-            saturated[name] += int(outside.sum())
-        values[name], spikes[name], membrane[name] = counts.to(torch.float64), counts.numpy(), v.numpy()
-        if pop.current_decay is not None:
-            currents[name] = i.numpy()
+                currents[name] = i.numpy()
+        return {n: values[n] for n in network.populations}
+
+    _passes(network, next(iter(given.values())).shape[0], run_pass)
     return IntegerRun({n: s.astype(spec.spike_dtype) for n, s in spikes.items()}, membrane, saturated,
                       {n: r.numpy() for n, r in readout.items()}, currents)

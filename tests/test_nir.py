@@ -431,7 +431,7 @@ def _bad_files(tmp_path, rng):
     yield "LI into a layer", write_raw(tmp_path / "li.nir", {**nodes, "li": li, "fc2": {"type": "Linear", "weight": np.eye(4, dtype=np.float32)}},
                                        [("input", "fc"), ("fc", "li"), ("li", "fc2"), ("fc2", "lif"), ("lif", "output")]), "li -> fc2: an LI readout"
     yield "cycle off a neuron", write_raw(tmp_path / "cy.nir", {**nodes, "rec": {"type": "Linear", "weight": np.eye(4, 6, dtype=np.float32)}},
-                                          edges + [("fc", "rec"), ("rec", "fc")]), "cycle through rec -> fc: .*'fc' \\(Affine\\) is not one"
+                                          edges + [("fc", "rec"), ("rec", "fc")]), "cycle through (fc -> rec|rec -> fc).*feedback edge into a neuron; this cycle has none"
     yield "v_leak", write_raw(tmp_path / "vl.nir", {**nodes, "lif": lif((4,), v_leak=np.full(4, 0.2)), "fc2": nodes["fc"]},
                               edges + [("input", "fc2"), ("fc2", "lif")]), "'lif'.*v_leak.*not fed by one layer"
     yield "euler alpha < 0", write_raw(tmp_path / "dt.nir", {**nodes, "lif": lif((4,), tau=5e-5)}, edges), "'lif'.*outside \\[0, 1\\]"
@@ -508,3 +508,24 @@ def test_recurrent_cuba_network_with_a_readout_through_compile_and_verify_cli(tm
     assert main(["verify", str(tmp_path / "out"), "--input", str(frames)]) == 0
     shown = capsys.readouterr().out
     assert "bit-exact: yes" in shown and "readout_rel_rmse" in (tmp_path / "out" / "quantization.md").read_text()
+
+
+def test_a_foreign_file_with_a_two_layer_cycle_gets_its_delay_on_the_feedback_edge(tmp_path, rng):
+    from snnmap.compilers.pipeline import compile_graph
+    from snnmap.hw_models import load_target
+    from snnmap.reference import run_reference
+    from snnmap.sim import simulate
+    from snnmap.verify import compare
+
+    w = lambda *shape: (rng.standard_normal(shape) * 1.5).astype(np.float32)  # noqa: E731
+    nodes = {"input": {"type": "Input", "shape": np.array([4])}, "fc1": {"type": "Affine", "weight": w(6, 4), "bias": np.zeros(6, np.float32)},
+             "a": lif((6,)), "fc2": {"type": "Linear", "weight": w(5, 6)}, "b": lif((5,)), "fb": {"type": "Linear", "weight": w(6, 5)},
+             "output": {"type": "Output", "shape": np.array([5])}}
+    edges = [("input", "fc1"), ("fc1", "a"), ("a", "fc2"), ("fc2", "b"), ("b", "fb"), ("fb", "a"), ("b", "output")]
+    graph = read_nir(write_raw(tmp_path / "loop.nir", nodes, edges))
+    assert [(e.src, e.dst) for e in graph.edges if e.delay] == [("fb", "a")]
+    x = (rng.random((30, 2, 4)) < 0.5).astype(np.float32)
+    compiled = compile_graph(graph, load_target("generic-core"), {"input": x})
+    ref = run_reference(compiled.qgraph, {"input": x})
+    assert ref.spikes["a"].any() and ref.spikes["b"].any()
+    assert compare(simulate(compiled.program, {"input": x}), ref, ["a", "b"]).exact

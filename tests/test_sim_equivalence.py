@@ -65,8 +65,8 @@ def _lif(draw, shape):
 @st.composite
 def random_networks(draw):
     """Random graphs of conv, pooling (max/sum/avg), linear and concat between LIF layers
-    (plain and current-based, some with recurrent conv or linear weights onto themselves),
-    ending in a LIF or an LI readout."""
+    (plain and current-based, some with recurrent conv or linear weights onto themselves or
+    feedback from the last layer), ending in a LIF or an LI readout."""
     rng = np.random.default_rng(draw(st.integers(0, 2**31)))
     scale = draw(st.sampled_from([0.5, 1.5, 4.0]))
     w = lambda *shape: (rng.standard_normal(shape) * scale / np.sqrt(np.prod(shape[1:]))).astype(np.float32)  # noqa: E731
@@ -120,6 +120,9 @@ def random_networks(draw):
     if not readout and draw(st.booleans()):  # an all-to-all recurrent Linear with a bias
         nodes["fc_rec"] = ir.Linear(w(outputs, outputs), w(outputs))
         edges += [Edge("fc_lif", "fc_rec"), Edge("fc_rec", "fc_lif", delay=1)]
+    if branch and not readout and draw(st.booleans()):  # feedback from the last layer into the kinematics branch: a longer cycle
+        nodes["fb"] = ir.Linear(w(4, outputs), None)
+        edges += [Edge("fc_lif", "fb"), Edge("fb", "fk_lif", delay=1)]
     graph = Graph(nodes, edges)
     steps, batch = 6, draw(st.integers(1, 2))
     inputs = {"image": (rng.random((steps, batch, channels, size, size)) < 0.4).astype(np.float32)}
@@ -240,9 +243,37 @@ def test_cycles_need_a_delay_and_only_self_recurrence_lowers(rng, tmp_path):
     mismatched = Graph(graph.nodes, [e for e in graph.edges if e.dst != "l1" or not e.delay] + [Edge("rc", "l2", delay=1)])
     with pytest.raises(SnnmapError, match="recurrent edge rc -> l2: .* must match"):
         mismatched.shapes()
-    feedback = Graph({**graph.nodes, "fb": ir.Linear(np.full((4, 4), 0.25, np.float32))}, [*graph.edges, Edge("fc", "fb"), Edge("fb", "l2", delay=1)])
-    with pytest.raises(LoweringError, match="recurrent edge fb -> l2: only a Linear or Conv2d that reads 'l2' itself"):
-        lower(feedback)
+    forward = Graph({**graph.nodes, "skip": ir.Linear(np.full((4, 75), 0.25, np.float32))}, [*graph.edges, Edge("flat", "skip"), Edge("skip", "l2", delay=1)])
+    with pytest.raises(LoweringError, match="recurrent edge skip -> l2: it reads 'l1', which comes before 'l2', so the delay closes no cycle"):
+        lower(forward)
+
+
+def test_feedback_from_a_later_layer_is_exact_in_the_references_and_on_the_simulator(rng):
+    """A two-layer cycle a -> b -> (delayed) a: the references iterate passes to the causal solution."""
+    from snnmap.compilers.lower import lower
+    from snnmap.interpreter import run_graph
+    from snnmap.reference import run_float
+    from snnmap.reports.counting import sops_from_spikes
+
+    q = lambda *shape: (rng.integers(-4, 7, shape) / 4).astype(np.float32)  # noqa: E731
+    f = lambda v: np.asarray(v, np.float32)  # noqa: E731
+    nodes = {"x": ir.Input((4,)), "fc1": ir.Linear(q(6, 4), q(6)), "a": ir.LIF(f(0.5), f(1.0), f(1.0), alpha_syn=f(0.25)),
+             "fc2": ir.Linear(q(5, 6), q(5)), "b": ir.LIF(f(0.75), f(1.0), f(1.0)), "fb": ir.Linear(q(6, 5), q(6)), "out": ir.Output()}
+    edges = [Edge("x", "fc1"), Edge("fc1", "a"), Edge("a", "fc2"), Edge("fc2", "b"), Edge("b", "fb"), Edge("fb", "a", delay=1), Edge("b", "out")]
+    graph = Graph(nodes, edges)
+    x = (rng.random((25, 3, 4)) < 0.5).astype(np.float32)
+    ours = run_graph(graph, {"x": x}, record=["a", "b"]).recorded
+    lowered = lower(graph)
+    assert [(p.src, p.dst) for p in lowered.projections if p.delay] == [("b", "a")]
+    theirs = run_float(lowered, {"x": x}).spikes
+    for name in ("a", "b"):
+        assert 0 < ours[name].mean() < 1
+        np.testing.assert_array_equal(ours[name], theirs[name], err_msg=name)
+    compiled = compile_graph(graph, tiny_target(3, 4000), {"x": x})
+    fresh = {"x": (rng.random((20, 2, 4)) < 0.5).astype(np.float32)}
+    trace, ref = assert_bit_exact(compiled.program, compiled.qgraph, fresh)
+    assert ref.spikes["b"].any() and compiled.program.cores >= 4
+    assert trace.counters["sops"].sum() == sops_from_spikes(compiled.qgraph, ref.spikes, fresh)[0]
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])

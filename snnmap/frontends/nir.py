@@ -41,8 +41,9 @@ tau = dt, r = 1, v_leak = 0, v_threshold = 0.5, v_reset = 0 that reads spikes is
 (under both discretisations the window sum, an integer, fires iff it is >= 1, and the
 membrane is 0 after every step) and imports as MaxPool2d; the Linear/Conv2d parts that
 :mod:`snnmap.frontends.nir_export` splits a Concat into merge back. A cycle is NIR's
-one-timestep delay: searching depth-first from the inputs, each edge that closes a cycle
-becomes a recurrent edge (``Edge.delay = 1``); it must enter a neuron. Delay has no IR
+one-timestep delay: the edges snnmap recorded when it wrote the file, else in each cycle
+the feedback edge into a neuron (one that does not lead further from the inputs) becomes
+a recurrent edge (``Edge.delay = 1``). Delay has no IR
 counterpart and is an error.
 Norse's LIFCell is a CubaLIF whose membrane reads the current of the step before; its
 export carries no such delay, so it imports with snnTorch's order (see the README's NIR
@@ -352,32 +353,35 @@ class _Builder:
         return any(b == name for _, b in self.delayed)
 
     def _mark_cycles(self) -> None:
-        """NIR reads a cycle as a one-timestep delay: depth-first from the inputs (file
-        order), every edge back onto the current path closes a cycle and becomes a
-        recurrent edge. It must enter a neuron, where snnmap sums the delayed input."""
-        consumers: dict[str, list[str]] = {}
-        for a, b, _ in self.edges:
-            consumers.setdefault(a, []).append(b)
-        state: dict[str, int] = {}  # 1: on the path, 2: done
-        roots = [n for n, v in self.nodes.items() if v["type"] == "Input"] + list(self.nodes)
-        for root in roots:
-            if root in state:
-                continue
-            state[root], stack = 1, [(root, iter(consumers.get(root, [])))]
-            while stack:
-                node, children = stack[-1]
-                child = next(children, None)
-                if child is None:
-                    state[node] = 2
-                    stack.pop()
-                elif state.get(child) == 1:
-                    if self.kind(child) not in NEURONS:
-                        raise NIRError(f"cycle through {node} -> {child}: NIR reads a cycle as a one-timestep delay, which snnmap "
-                                       f"places on the edge into a neuron; {child!r} ({self.kind(child)}) is not one")
-                    self.delayed.add((node, child))
-                elif child not in state:
-                    state[child] = 1
-                    stack.append((child, iter(consumers.get(child, []))))
+        """NIR reads a cycle as a one-timestep delay; mark where it sits (``self.delayed``).
+
+        A file snnmap wrote names its recurrent edges. Otherwise, within each strongly
+        connected component, every edge into a neuron that does not lead further from the
+        inputs (by shortest path) is recurrent: the feedback edge, as w_rec -> lif in
+        snnTorch's RLeaky. Every cycle must pass such an edge.
+        """
+        import networkx as nx
+
+        pairs = [(a, b) for a, b, _ in self.edges]
+        recorded = self.info.get("delays")
+        if isinstance(recorded, list):
+            self.delayed = {tuple(e) for e in recorded if isinstance(e, list) and tuple(e) in set(pairs)}
+        graph = nx.DiGraph(pairs)
+        graph.add_nodes_from(self.nodes)
+        if nx.is_directed_acyclic_graph(graph.subgraph(self.nodes).edge_subgraph([e for e in pairs if e not in self.delayed])):
+            return
+        inputs = [n for n, v in self.nodes.items() if v["type"] == "Input"]
+        depth = nx.multi_source_dijkstra_path_length(graph, inputs) if inputs else {}
+        component = {n: i for i, c in enumerate(nx.strongly_connected_components(graph)) for n in c}
+        for a, b in pairs:
+            if (component[a] == component[b] and self.kind(b) in NEURONS
+                    and depth.get(b, math.inf) <= depth.get(a, math.inf)):
+                self.delayed.add((a, b))
+        rest = nx.DiGraph([e for e in pairs if e not in self.delayed])
+        if not nx.is_directed_acyclic_graph(rest):
+            cycle = " -> ".join(a for a, _ in nx.find_cycle(rest))
+            raise NIRError(f"cycle through {cycle}: NIR reads a cycle as a one-timestep delay, which snnmap places on the "
+                           "feedback edge into a neuron; this cycle has none")
 
     def kind(self, name: str) -> str:
         return self.nodes[name]["type"]
@@ -632,7 +636,8 @@ class _Builder:
             node = self.nodes[lif]
             flagged = name in self.info.get("maxpools", [])
             spikes = self.src(name) and all(self.kind(s) in (*NEURONS, "_MaxPool") for s in self.src(name))
-            if node["type"] == "LIF" and self.src(lif) == [name] and (flagged or spikes) and self._is_or(lif, node):
+            by_snnmap = "maxpools" in self.info  # snnmap lists its max pools; the same pattern elsewhere is a sum pool and a LIF
+            if node["type"] == "LIF" and self.src(lif) == [name] and (flagged or (spikes and not by_snnmap)) and self._is_or(lif, node):
                 self.nodes[name]["type"] = "_MaxPool"
                 self._bypass(lif)
 

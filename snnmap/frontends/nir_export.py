@@ -175,7 +175,11 @@ def export_nodes(graph: Graph, *, dt: float = DEFAULT_DT, discretisation: Discre
         edges += [(part, edge.dst) for part in concats[src]["parts"]] if src in concats else [(src, edge.dst)]
     for spec in concats.values():
         edges += [(renamed.get(p[0], p[0]), part) for p, part in zip(graph.inputs_of(spec["concat"]), spec["parts"])]
-    record = {"dt": float(dt), "discretisation": discretisation, "nodes": list(graph.nodes),
+    delays = []
+    for edge in (e for e in graph.edges if e.delay):
+        src = renamed.get(edge.src, edge.src)
+        delays += [[part, edge.dst] for part in concats[src]["parts"]] if src in concats else [[src, edge.dst]]
+    record = {"dt": float(dt), "discretisation": discretisation, "nodes": list(graph.nodes), "delays": delays,
               "edges": [[e.src, e.dst, e.port] for e in graph.edges], "metadata": dict(graph.metadata),
               "gain_modes": gain_modes, "maxpools": list(renamed), "concats": concats}
     return nodes, edges, {"snnmap": json.dumps(record)}
