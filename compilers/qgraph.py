@@ -11,7 +11,7 @@ that reindexing as ``src_index``. A projection's input is
 - ``sumpool``: ``x = src[src_index]``, then ``W * sum over each window`` (W a scalar).
 
 A projection with ``delay`` 1 is recurrent: it reads its source's spikes of the previous
-step (only a population's projection onto itself is delayed).
+step; its source is the population itself or a later one (feedback).
 
 In the :class:`SpikingGraph` weights are floats and a population's input current is
 ``J = sum of its projections + bias``. In the :class:`QGraph` they are integers and a

@@ -305,3 +305,11 @@ def test_a_recurrent_layers_bias_drives_the_first_step_too():
     ours = run_graph(graph, {"x": x}).outputs["out"][:, 0]
     np.testing.assert_array_equal(ours, [[1, 0], [1, 0], [1, 1]])  # 0.3, then 0.15 + 0.3 = 0.45, then 0.525
     np.testing.assert_array_equal(run_float(lower(graph), {"x": x}).spikes["l"][:, 0], ours)
+
+
+def test_a_neuron_fed_only_through_a_delay_is_a_clear_error():
+    f = lambda v: np.asarray(v, np.float32)  # noqa: E731
+    nodes = {"x": ir.Input((2,)), "l": ir.LIF(f(0.5), f(1.0), f(1.0)), "rec": ir.Linear(np.eye(2, dtype=np.float32)), "out": ir.Output()}
+    graph = Graph(nodes, [Edge("l", "rec"), Edge("rec", "l", delay=1), Edge("l", "out"), Edge("x", "rec")])
+    with pytest.raises(SnnmapError, match="'l' \\(LIF\\) has only recurrent inputs"):
+        graph.shapes()

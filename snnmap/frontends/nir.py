@@ -42,8 +42,8 @@ tau = dt, r = 1, v_leak = 0, v_threshold = 0.5, v_reset = 0 that reads spikes is
 membrane is 0 after every step) and imports as MaxPool2d; the Linear/Conv2d parts that
 :mod:`snnmap.frontends.nir_export` splits a Concat into merge back. A cycle is NIR's
 one-timestep delay: the edges snnmap recorded when it wrote the file, else in each cycle
-the feedback edge into a neuron (one that does not lead further from the inputs) becomes
-a recurrent edge (``Edge.delay = 1``). Delay has no IR
+the edges into its entry neuron (the one nearest the inputs) from inside the cycle become
+recurrent edges (``Edge.delay = 1``). Delay has no IR
 counterpart and is an error.
 Norse's LIFCell is a CubaLIF whose membrane reads the current of the step before; its
 export carries no such delay, so it imports with snnTorch's order (see the README's NIR
@@ -349,16 +349,20 @@ class _Builder:
         """Same-step consumers of ``name`` (recurrent edges excluded)."""
         return [b for a, b, _ in self.edges if a == name and (a, b) not in self.delayed]
 
+    def consumers(self, name: str) -> list[str]:
+        """Every consumer of ``name``, recurrent edges included."""
+        return [b for a, b, _ in self.edges if a == name]
+
     def _recurrent_into(self, name: str) -> bool:
         return any(b == name for _, b in self.delayed)
 
     def _mark_cycles(self) -> None:
         """NIR reads a cycle as a one-timestep delay; mark where it sits (``self.delayed``).
 
-        A file snnmap wrote names its recurrent edges. Otherwise, within each strongly
-        connected component, every edge into a neuron that does not lead further from the
-        inputs (by shortest path) is recurrent: the feedback edge, as w_rec -> lif in
-        snnTorch's RLeaky. Every cycle must pass such an edge.
+        A file snnmap wrote names its recurrent edges. Otherwise, in each strongly connected
+        component, the neuron nearest the inputs (shortest path; file order breaks ties) is
+        where the cycle is entered, and the edges into it from inside the component are the
+        feedback, as w_rec -> lif in snnTorch's RLeaky; repeated until no cycle is left.
         """
         import networkx as nx
 
@@ -366,22 +370,24 @@ class _Builder:
         recorded = self.info.get("delays")
         if isinstance(recorded, list):
             self.delayed = {tuple(e) for e in recorded if isinstance(e, list) and tuple(e) in set(pairs)}
-        graph = nx.DiGraph(pairs)
-        graph.add_nodes_from(self.nodes)
-        if nx.is_directed_acyclic_graph(graph.subgraph(self.nodes).edge_subgraph([e for e in pairs if e not in self.delayed])):
-            return
         inputs = [n for n, v in self.nodes.items() if v["type"] == "Input"]
-        depth = nx.multi_source_dijkstra_path_length(graph, inputs) if inputs else {}
-        component = {n: i for i, c in enumerate(nx.strongly_connected_components(graph)) for n in c}
-        for a, b in pairs:
-            if (component[a] == component[b] and self.kind(b) in NEURONS
-                    and depth.get(b, math.inf) <= depth.get(a, math.inf)):
-                self.delayed.add((a, b))
-        rest = nx.DiGraph([e for e in pairs if e not in self.delayed])
-        if not nx.is_directed_acyclic_graph(rest):
-            cycle = " -> ".join(a for a, _ in nx.find_cycle(rest))
-            raise NIRError(f"cycle through {cycle}: NIR reads a cycle as a one-timestep delay, which snnmap places on the "
-                           "feedback edge into a neuron; this cycle has none")
+        full = nx.DiGraph(pairs)
+        full.add_nodes_from(self.nodes)
+        depth = nx.multi_source_dijkstra_path_length(full, inputs) if inputs else {}
+        rank = {n: i for i, n in enumerate(self.nodes)}
+        while True:
+            rest = nx.DiGraph([e for e in pairs if e not in self.delayed])
+            cycles = [c for c in nx.strongly_connected_components(rest) if len(c) > 1 or any(rest.has_edge(n, n) for n in c)]
+            if not cycles:
+                return
+            for group in cycles:
+                neurons = [n for n in group if self.kind(n) in NEURONS]
+                if not neurons:
+                    cycle = " -> ".join(a for a, _ in nx.find_cycle(rest.subgraph(group)))
+                    raise NIRError(f"cycle through {cycle}: NIR reads a cycle as a one-timestep delay, which snnmap places on the "
+                                   "feedback edge into a neuron; this cycle has none")
+                head = min(neurons, key=lambda n: (depth.get(n, math.inf), rank[n]))  # the cycle's entry, nearest the inputs
+                self.delayed |= {(a, b) for a, b in rest.edges if b == head and a in group}
 
     def kind(self, name: str) -> str:
         return self.nodes[name]["type"]
@@ -581,7 +587,7 @@ class _Builder:
         sources = self.src(name)
         layer = nodes[sources[0]] if len(sources) == 1 else None
         fix = "snnmap neurons rest at 0, and v_leak folds into the bias of a lone Affine, Linear or Conv feeding the neuron"
-        if not isinstance(layer, (ir.Linear, ir.Conv2d)) or self.dst(sources[0]) != [name]:
+        if not isinstance(layer, (ir.Linear, ir.Conv2d)) or self.consumers(sources[0]) != [name]:
             raise NIRError(f"node {name!r} ({self.kind(name)}): v_leak is not 0 and the neuron is not fed by one layer of its own; {fix}")
         if isinstance(layer, ir.Conv2d):
             per_channel = drive.reshape(drive.shape[0], -1)
@@ -616,7 +622,7 @@ class _Builder:
         for layer, spec in self.info.get("concats", {}).items():
             parts, concat = list(spec.get("parts", [])), spec.get("concat")
             if (layer in self.nodes or not parts or any(p not in self.nodes or len(self.src(p)) != 1 for p in parts)
-                    or len({tuple(self.dst(p)) for p in parts}) != 1):
+                    or len({tuple(self.consumers(p)) for p in parts}) != 1):
                 continue
             if concat not in self.nodes:
                 self.nodes[concat] = {"type": "_Concat", "axis": int(spec.get("axis", 0))}
@@ -624,8 +630,10 @@ class _Builder:
             weight = np.concatenate([_array(self.nodes[p].get("weight"), p, "weight") for p in parts], axis=1)
             self.nodes[layer] = {**self.nodes[parts[0]], "weight": weight}
             self.edges += [(concat, layer, 0)] + [(layer, b, q) for a, b, q in self.edges if a == parts[0]]
+            self.delayed |= {(layer, b) for a, b in self.delayed if a == parts[0]}
             for p in parts:
                 self.edges = [e for e in self.edges if p not in e[:2]]
+                self.delayed = {e for e in self.delayed if p not in e}
                 del self.nodes[p]
 
     def _maxpools(self) -> None:
@@ -654,7 +662,7 @@ class _Builder:
             scale = _array(self.nodes[name].get("scale"), name, "scale")
             consumers = self.dst(name)
             sources = self.src(name)
-            layer = self.nodes[sources[0]] if len(sources) == 1 and self.dst(sources[0]) == [name] else {}
+            layer = self.nodes[sources[0]] if len(sources) == 1 and self.consumers(sources[0]) == [name] else {}
             if consumers and all(self.kind(c) in NEURONS and self.src(c) == [name] and not self._recurrent_into(c) for c in consumers):
                 for c in consumers:
                     self.nodes[c]["_scale"] = scale * _array(self.nodes[c].get("_scale", 1.0), c, "_scale")

@@ -155,6 +155,8 @@ def _check_structure(graph: Graph) -> None:
             raise IRError(f"node {name!r} (Input) cannot have incoming edges")
         if node.ports != 0 and not ports:
             raise IRError(f"node {name!r} ({node.op}) has no input edge")
+        if node.ports != 0 and all(e.delay for e in graph.edges if e.dst == name):
+            raise IRError(f"node {name!r} ({node.op}) has only recurrent inputs; it needs a same-step input as well")
         if node.ports == 1 and ports != [0]:
             raise IRError(f"node {name!r} ({node.op}) takes one input on port 0, got ports {ports}")
         if node.ports == -1:
