@@ -1,7 +1,7 @@
 """PyTorch references over a SpikingGraph (float) or a QGraph (integer), dense per layer.
 
 Both evaluate the network layer by layer, vectorised over batch and time (a network with
-feedback from a later layer takes repeated passes, see :func:`_passes`): every
+feedback from a later layer step by step instead, see :func:`_evaluate`): every
 projection is one torch op (linear, conv2d, or a sum pool) on the source's spikes of
 all steps and samples at once, in float64 — exact for the integer path, whose values stay far below
 2**53. The integer neuron update implements the NeuronSpec docstring
@@ -49,50 +49,56 @@ class FloatRun:
     readout: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
 
-def _layer_current(network: SpikingGraph | QGraph, name: str, values: Mapping[str, torch.Tensor], contribution,
-                   feedback: Mapping[str, torch.Tensor] | None = None) -> torch.Tensor:
-    """Input current ``[T, B, *shape]`` of population ``name`` for every step at once:
-    zero synaptic delay and a feed-forward order make layer-major evaluation exact. A
-    delayed projection onto itself is added step by step (:func:`_recurrent`); one from a
-    later population (feedback, a longer cycle) reads ``feedback``, that population's
-    spikes from the previous pass, one step late (see :func:`_passes`)."""
+def _layer_current(network: SpikingGraph | QGraph, name: str, values: Mapping[str, torch.Tensor], contribution) -> torch.Tensor:
+    """Same-step input current ``[T, B, *shape]`` of population ``name`` for every step at
+    once (zero synaptic delay and a feed-forward order make layer-major evaluation exact)."""
     shape = network.populations[name].shape
     steps, batch = next(iter(values.values())).shape[:2]
     total = None
     for p in network.into(name):
-        if p.delay and (p.src == name or feedback is None):
+        if p.delay:
             continue
-        x = values[p.src] if not p.delay else torch.cat([torch.zeros_like(feedback[p.src][:1]), feedback[p.src][:-1]])
-        part = contribution(p, x.reshape(steps * batch, *network.source_shape(p.src)), shape)
+        part = contribution(p, values[p.src].reshape(steps * batch, *network.source_shape(p.src)), shape)
         total = part if total is None else total + part
     return total.reshape(steps, batch, *shape)
-
-
-def _passes(network: SpikingGraph | QGraph, steps: int, run_pass) -> None:
-    """Call ``run_pass(feedback) -> spikes per population`` until it is exact.
-
-    Without feedback projections (delayed, from a later population) one pass is exact.
-    With them, each pass feeds the previous pass's spikes back one step late; spikes up to
-    step k are right after k + 1 passes, and a pass that reproduces its input is the
-    unique causal solution, so the loop stops there (at most ``steps + 1`` passes).
-    """
-    feedback = None
-    cyclic = any(p.delay and p.src != p.dst for p in network.projections)
-    for _ in range(steps + 1):
-        spikes = run_pass(feedback)
-        if not cyclic or (feedback is not None and all(torch.equal(spikes[n], feedback[n]) for n in spikes)):
-            return
-        feedback = spikes
 
 
 def _recurrent(network: SpikingGraph | QGraph, name: str, contribution):
     """``previous spikes [B, *shape] -> their current into the next step`` for a population's
     recurrent projections onto itself, or None without any."""
     shape = network.populations[name].shape
-    loops = [p for p in network.into(name) if p.delay and p.src == name]
+    loops = [p for p in network.into(name) if p.delay]
     if not loops:
         return None
     return lambda spikes: sum(contribution(p, spikes, shape) for p in loops)
+
+
+def _evaluate(network: SpikingGraph | QGraph, values: dict[str, torch.Tensor], contribution, neurons) -> None:
+    """Run every population; ``values[name]`` receives its spikes ``[T, B, *shape]`` (float64).
+
+    ``neurons(name, pop)`` returns the layer's update, ``drive [B, *shape] -> spikes``,
+    called once per step in order. Layer-major (each projection one op over all steps) when
+    no projection feeds back from a later population; otherwise step-major, each
+    projection per step on its source's spikes of this step (delay 0) or the last (delay 1).
+    """
+    steps, batch = next(iter(values.values())).shape[:2]
+    if not any(p.delay and p.src != p.dst for p in network.projections):
+        for name, pop in network.populations.items():
+            update, recurrent = neurons(name, pop), _recurrent(network, name, contribution)
+            current = _layer_current(network, name, values, contribution)
+            spikes = torch.empty(current.shape, dtype=torch.float64)
+            for t in range(steps):
+                spikes[t] = update(current[t] if recurrent is None or t == 0 else current[t] + recurrent(spikes[t - 1]))
+            values[name] = spikes
+        return
+    updates = {name: neurons(name, pop) for name, pop in network.populations.items()}
+    for name, pop in network.populations.items():
+        values[name] = torch.zeros(steps, batch, *pop.shape, dtype=torch.float64)
+    for t in range(steps):
+        for name, pop in network.populations.items():
+            parts = [contribution(p, values[p.src][t - p.delay].reshape(batch, *network.source_shape(p.src)), pop.shape)
+                     for p in network.into(name) if t >= p.delay]
+            values[name][t] = updates[name](sum(parts[1:], parts[0]))
 
 
 def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatRun:
@@ -100,39 +106,33 @@ def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatR
     spike ``V >= theta``, reset V to 0. The peak per channel covers V and, for a CUBA layer,
     ``gain*I`` (the current register holds the same units)."""
     check_inputs(network.inputs, inputs)
-    given = {k: torch.as_tensor(np.asarray(v, np.float64)) for k, v in inputs.items()}
-    values, peak, readout = dict(given), {}, {}
+    values = {k: torch.as_tensor(np.asarray(v, np.float64)) for k, v in inputs.items()}
+    peak, readout = {}, {}
 
-    def run_pass(feedback):
-        values.clear()
-        values.update(given)
-        for name, pop in network.populations.items():
-            gain, threshold, bias = (torch.from_numpy(a) for a in (pop.gain, pop.v_threshold, pop.bias))
-            current = _layer_current(network, name, values, apply_projection, feedback) + bias
-            recurrent = _recurrent(network, name, apply_projection)
-            v = torch.zeros_like(current[0])
-            spikes = torch.empty_like(current)
-            largest = torch.zeros(pop.shape[0], dtype=torch.float64)
-            i = torch.zeros_like(v)
-            for t in range(current.shape[0]):
-                drive = current[t] if recurrent is None or t == 0 else current[t] + recurrent(spikes[t - 1])
-                if pop.alpha_syn:
-                    i = pop.alpha_syn * i + drive
-                    largest = torch.maximum(largest, (gain * i).abs().transpose(0, 1).reshape(pop.shape[0], -1).amax(dim=1))
-                else:
-                    i = drive
-                state = pop.alpha * v + gain * i
-                largest = torch.maximum(largest, state.abs().transpose(0, 1).reshape(pop.shape[0], -1).amax(dim=1))
-                spikes[t] = (state >= threshold).to(torch.float64)
-                v = state * (1.0 - spikes[t])
-                if pop.kind == "readout":
-                    readout.setdefault(name, torch.empty_like(current))[t] = state
-            values[name], peak[name] = spikes, largest.numpy()
-        return {n: values[n] for n in network.populations}
+    def neurons(name, pop):
+        gain, threshold, bias = (torch.from_numpy(a) for a in (pop.gain, pop.v_threshold, pop.bias))
+        state = {"v": 0.0, "i": 0.0}
+        peak[name] = np.zeros(pop.shape[0])
+        channel_max = lambda x: x.abs().transpose(0, 1).reshape(pop.shape[0], -1).amax(dim=1).numpy()  # noqa: E731
+
+        def update(drive):
+            drive = drive + bias
+            i = state["i"] = pop.alpha_syn * state["i"] + drive if pop.alpha_syn else drive
+            if pop.alpha_syn:
+                peak[name] = np.maximum(peak[name], channel_max(gain * i))
+            v = pop.alpha * state["v"] + gain * i
+            peak[name] = np.maximum(peak[name], channel_max(v))
+            spikes = (v >= threshold).to(torch.float64)
+            state["v"] = v * (1.0 - spikes)
+            if pop.kind == "readout":
+                readout.setdefault(name, []).append(v)
+            return spikes
+        return update
 
     with torch.no_grad():
-        _passes(network, next(iter(given.values())).shape[0], run_pass)
-    return FloatRun({n: values[n].numpy().astype(np.uint8) for n in network.populations}, peak, {n: r.numpy() for n, r in readout.items()})
+        _evaluate(network, values, apply_projection, neurons)
+    return FloatRun({n: values[n].numpy().astype(np.uint8) for n in network.populations}, peak,
+                    {n: torch.stack(r).numpy() for n, r in readout.items()})
 
 
 def integer_step(spec: NeuronSpec, decay: int, threshold: torch.Tensor, v: torch.Tensor, current: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -207,36 +207,29 @@ def run_reference(network: QGraph, inputs: Mapping[str, np.ndarray]) -> IntegerR
     """Run the QGraph bit-exactly per its NeuronSpec from zero membranes, layer by layer."""
     check_inputs(network.inputs, inputs)
     spec = network.spec
-    given = {k: torch.from_numpy(quantize_input(network.inputs[k], v).astype(np.float64)) for k, v in inputs.items()}
-    values, spikes, membrane, saturated, readout, currents = dict(given), {}, {}, {}, {}, {}
+    values = {k: torch.from_numpy(quantize_input(network.inputs[k], v).astype(np.float64)) for k, v in inputs.items()}
+    membrane, saturated, readout, currents = {}, {}, {}, {}
 
-    def run_pass(feedback):
-        values.clear()
-        values.update(given)
-        for name, pop in network.populations.items():
-            threshold, bias = torch.from_numpy(pop.threshold), torch.from_numpy(pop.bias)
-            current = _layer_current(network, name, values, projection_current, feedback) + bias
-            recurrent = _recurrent(network, name, projection_current)
-            v = i = torch.zeros_like(current[0])
-            counts = torch.empty_like(current)
-            saturated[name] = 0
-            for t in range(current.shape[0]):
-                drive = current[t] if recurrent is None or t == 0 else current[t] + recurrent(counts[t - 1].to(torch.float64))
-                if pop.current_decay is not None:
-                    i, clipped = integer_current(spec, pop.current_decay, i, drive)
-                    drive, saturated[name] = i, saturated[name] + int(clipped.sum())
-                if pop.kind == "readout":  # NeuronSpec: a readout skips fire and reset
-                    v, outside = integer_bound(spec, integer_leak(spec, pop.decay, v) + drive)
-                    counts[t] = 0
-                    readout.setdefault(name, torch.empty_like(current))[t] = v
-                else:
-                    v, counts[t], outside = integer_update(spec, pop.decay, threshold, v, drive)
-                saturated[name] += int(outside.sum())
-            values[name], spikes[name], membrane[name] = counts.to(torch.float64), counts.numpy(), v.numpy()
+    def neurons(name, pop):
+        threshold, bias = torch.from_numpy(pop.threshold), torch.from_numpy(pop.bias)
+        saturated[name] = 0
+
+        def update(drive):
+            drive = drive + bias
+            v = membrane.get(name, torch.zeros_like(drive))
             if pop.current_decay is not None:
-                currents[name] = i.numpy()
-        return {n: values[n] for n in network.populations}
+                drive, clipped = integer_current(spec, pop.current_decay, currents.get(name, torch.zeros_like(drive)), drive)
+                currents[name], saturated[name] = drive, saturated[name] + int(clipped.sum())
+            if pop.kind == "readout":  # NeuronSpec: a readout skips fire and reset
+                v, outside = integer_bound(spec, integer_leak(spec, pop.decay, v) + drive)
+                counts = torch.zeros_like(v)
+                readout.setdefault(name, []).append(v)
+            else:
+                v, counts, outside = integer_update(spec, pop.decay, threshold, v, drive)
+            membrane[name], saturated[name] = v, saturated[name] + int(outside.sum())
+            return counts.to(torch.float64)
+        return update
 
-    _passes(network, next(iter(given.values())).shape[0], run_pass)
-    return IntegerRun({n: s.astype(spec.spike_dtype) for n, s in spikes.items()}, membrane, saturated,
-                      {n: r.numpy() for n, r in readout.items()}, currents)
+    _evaluate(network, values, projection_current, neurons)
+    return IntegerRun({n: values[n].numpy().astype(spec.spike_dtype) for n in network.populations}, {n: m.numpy() for n, m in membrane.items()},
+                      saturated, {n: torch.stack(r).numpy() for n, r in readout.items()}, {n: c.numpy() for n, c in currents.items()})

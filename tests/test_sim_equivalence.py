@@ -249,7 +249,7 @@ def test_cycles_need_a_delay_and_only_self_recurrence_lowers(rng, tmp_path):
 
 
 def test_feedback_from_a_later_layer_is_exact_in_the_references_and_on_the_simulator(rng):
-    """A two-layer cycle a -> b -> (delayed) a: the references iterate passes to the causal solution."""
+    """A two-layer cycle a -> b -> (delayed) a: the references evaluate it step-major."""
     from snnmap.compilers.lower import lower
     from snnmap.interpreter import run_graph
     from snnmap.reference import run_float
