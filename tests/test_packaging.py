@@ -63,3 +63,13 @@ def test_the_running_install_maps_the_folders():
     spec = importlib.util.find_spec("snnmap")
     if Path(spec.origin).is_relative_to(ROOT):
         assert Path(location) == ROOT / "reports" / "__init__.py"
+
+
+def test_wheel_declares_the_apache_license(wheel):
+    """PEP 639: the SPDX expression in the metadata and the full license text in the dist-info."""
+    archive = zipfile.ZipFile(wheel)
+    metadata = archive.read(next(n for n in archive.namelist() if n.endswith(".dist-info/METADATA"))).decode()
+    assert "License-Expression: Apache-2.0" in metadata.splitlines()
+    assert "License-File: LICENSE" in metadata.splitlines()
+    text = archive.read(next(n for n in archive.namelist() if n.endswith(".dist-info/licenses/LICENSE"))).decode()
+    assert text == (ROOT / "LICENSE").read_text() and "Apache License" in text and "Version 2.0, January 2004" in text
