@@ -27,7 +27,7 @@ from snnmap.errors import SnnmapError
 from snnmap.hw_models.target import Target, target_from_data, target_to_data
 
 FORMAT = "snnmap-program"
-VERSION = 1
+VERSION = 2  # 2: a weight exponent per synapse (synapse_shift) instead of one per population
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,7 +39,6 @@ class PopulationEntry(Shaped):
     kind: str
     offset: int
     decay: int
-    shift: int  # weight exponent of its spike synapses: J = (sum w*s) * 2**shift + dense + bias
     alpha: float
     gain: float
     current_decay: int | None = None  # CUBA layers: the synaptic current's decay constant
@@ -72,6 +71,7 @@ class Program:
     synapse_indptr: np.ndarray  # int64 [S + 1]
     synapse_target: np.ndarray  # int32 [nnz]
     synapse_weight: np.ndarray  # int16 [nnz]
+    synapse_shift: np.ndarray  # int8 [nnz], the weight exponent: a synapse delivers weight * 2**shift
     route_indptr: np.ndarray  # int64 [S + 1]
     route_core: np.ndarray  # int32 [R]
     route_synapses: np.ndarray  # int32 [R]
@@ -105,11 +105,7 @@ def build_program(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, partit
     """Assemble the Program from the compiler passes' results."""
     entries, thresholds, biases = [], [], []
     for name, pop in qgraph.populations.items():
-        shifts = {p.shift for p in qgraph.into(name) if qgraph.inputs.get(p.src, None) is None or qgraph.inputs[p.src].encoding == "spikes"}
-        if len(shifts) > 1:
-            raise SnnmapError(f"population {name!r} has spike projections with different weight exponents {sorted(shifts)}")
-        entries.append(PopulationEntry(name, pop.shape, pop.kind, index.offsets[name], pop.decay, shifts.pop() if shifts else 0, pop.alpha, pop.gain,
-                                       pop.current_decay))
+        entries.append(PopulationEntry(name, pop.shape, pop.kind, index.offsets[name], pop.decay, pop.alpha, pop.gain, pop.current_decay))
         thresholds.append(np.broadcast_to(pop.threshold, pop.shape).ravel())
         biases.append(np.broadcast_to(pop.bias, pop.shape).ravel())
     dense = tuple(DenseEntry(p.name, p.src, p.dst, p.weight.astype(np.int64), p.src_index, p.shift)
@@ -120,6 +116,7 @@ def build_program(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, partit
         populations=tuple(entries), outputs=dict(qgraph.outputs), neurons=index.neurons, sources=index.sources,
         threshold=np.concatenate(thresholds).astype(np.int64), bias=np.concatenate(biases).astype(np.int64),
         core_of=partition.core_of, synapse_indptr=synapses.indptr, synapse_target=synapses.target, synapse_weight=synapses.weight,
+        synapse_shift=synapses.shift,
         route_indptr=partition.route_indptr, route_core=partition.route_core, route_synapses=partition.route_synapses,
         route_nonzero=partition.route_nonzero, dense=dense,
         core_chip=np.asarray(placement.chip, np.int32), core_row=np.asarray(placement.tile_row, np.int32),
@@ -128,7 +125,7 @@ def build_program(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, partit
     )
 
 
-_ARRAYS = ("threshold", "bias", "core_of", "synapse_indptr", "synapse_target", "synapse_weight", "route_indptr", "route_core",
+_ARRAYS = ("threshold", "bias", "core_of", "synapse_indptr", "synapse_target", "synapse_weight", "synapse_shift", "route_indptr", "route_core",
            "route_synapses", "route_nonzero", "core_chip", "core_row", "core_col", "core_slot")
 
 
@@ -160,8 +157,10 @@ def load_program(path: str | os.PathLike) -> Program:
     path = Path(path)
     if path.is_dir():
         path = path / "program.json"
-    document, arrays = read_bundle(path, FORMAT, (VERSION,))
+    document, arrays = read_bundle(path, FORMAT, (1, VERSION))
     try:
+        if document["version"] == 1:
+            document, arrays = _from_version_1(document, arrays)
         dense = tuple(
             DenseEntry(d["name"], d["input"], d["population"], arrays[f"dense{i}/weight"],
                        arrays[f"dense{i}/src_index"] if d["has_index"] else None, d["shift"])
@@ -178,3 +177,10 @@ def load_program(path: str | os.PathLike) -> Program:
     if program.synapse_indptr.size != program.sources + 1 or program.threshold.size != program.neurons:
         raise SnnmapError(f"{path}: array sizes do not match the program's neuron counts; compile it again")
     return program
+
+
+def _from_version_1(document: dict[str, Any], arrays: dict[str, np.ndarray]) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """A version-1 program held one weight exponent per population: give it to each synapse into it."""
+    populations = [{k: v for k, v in p.items() if k != "shift"} for p in document["populations"]]
+    per_neuron = np.concatenate([np.full(int(np.prod(p["shape"])), p["shift"], np.int8) for p in document["populations"]])
+    return {**document, "populations": populations}, {**arrays, "synapse_shift": per_neuron[arrays["synapse_target"]]}

@@ -4,15 +4,19 @@ For a LIF population with gain g, threshold :math:`\theta` and weights W, the in
 membrane is :math:`v \approx M V` with a membrane scale M per output channel (per layer
 when the target has no per-channel scales). Synapses store
 :math:`w = \mathrm{round}(M g W / 2^e)` in the target's weight width and deliver
-:math:`w \cdot 2^e` (a per-layer weight exponent, as Loihi's); the threshold is
+:math:`w \cdot 2^e` (a weight exponent, as Loihi's); the threshold is
 :math:`\mathrm{round}(M\theta)`, the bias :math:`\mathrm{round}(M g b)`, the decay the
 fixed-point :math:`\alpha`. M and e are as large as the formats allow: the largest
 weight fills the weight range, and M keeps the threshold, the bias and twice the largest
-membrane seen on the calibration inputs inside their registers. A CUBA layer's current
+membrane seen on the calibration inputs inside their registers. Where the target sets a
+weight exponent per projection (``neuron.weight_exponent = "projection"``), e is the
+strongest projection's and every other projection p takes the smallest
+:math:`e_p \le e` at which its own largest weight still fills the range, so a weak
+projection keeps :math:`e - e_p` more bits than under one shared exponent. A CUBA layer's current
 register holds :math:`M g I` (the same units as the membrane, so the weights serve both)
 and its decay is the fixed-point :math:`\alpha_{syn}`; its peak counts in the headroom. Dense (real-valued)
 inputs become ``round(x * 2**m)`` in :data:`DENSE_INPUT_BITS` bits, and their
-projections shift by ``e - m``.
+projections shift by ``e_p - m``.
 """
 
 from __future__ import annotations
@@ -124,7 +128,8 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
         scale = np.where(live, np.minimum(spec.weight_max * 2.0**exponent / np.where(live, drive, 1), room), room)
     quantized = []
     for p in projections:
-        factor = scale * gain / 2.0**exponent
+        own = _own_exponent(p, exponent, scale * gain, channels, spec) if spec.weight_exponent == "projection" else exponent
+        factor = scale * gain / 2.0**own
         if p.op == "sumpool":
             weight = np.rint(float(p.weight) * factor)
             if np.unique(weight).size != 1:
@@ -134,10 +139,9 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
             weight = np.rint(p.weight * _channel_column(factor, p.weight.shape))
         weight = np.clip(weight, spec.weight_min, spec.weight_max)
         if live.any() and not weight.any():
-            raise QuantizationError(f"layer {p.name!r} quantizes to all zeros on {spec.weight_bits}-bit weights: its weights are "
-                                    f"below 1/{spec.weight_max} of the largest weight into {pop.name!r}; rescale the layers or use wider weights")
+            raise QuantizationError(_all_zeros(p, pop, spec))
         source = ports.get(p.src)
-        shift = exponent - (source.scale_exponent if source is not None and source.encoding == "dense" else 0)
+        shift = own - (source.scale_exponent if source is not None and source.encoding == "dense" else 0)
         quantized.append(p.with_weight(weight, shift))
     column = lambda v: np.broadcast_to(_channel_column(v, shape), shape).copy()  # noqa: E731
     strict = 1 if spec.threshold_compare == ">" else 0  # V >= theta  <=>  v > round(M theta) - 1 on integers
@@ -146,6 +150,30 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
     qpop = QPopulation(pop.name, shape, pop.kind, _decay(spec, pop.alpha, pop.name), column(q_threshold), q_bias.astype(np.int64),
                        column(scale), pop.alpha, float(gain.max()), _current_decay(spec, pop), pop.alpha_syn)
     return qpop, quantized
+
+
+def _own_exponent(p: Projection, shared: int, units: np.ndarray, channels: int, spec: NeuronSpec) -> int:
+    """A projection's own weight exponent: the smallest e in 0..shared at which its largest
+    weight, ``units * |W|`` integer units per channel, still fits the weight range.
+
+    ``shared`` is the exponent at which the population's strongest projection fills the
+    range, so that projection keeps it and a weaker one gains ``shared - e`` bits.
+    """
+    reach = float((units * _weight_extent(p, channels)).max())
+    if reach <= 0:
+        return shared
+    spare = math.floor(math.log2(spec.weight_max * 2.0**shared / reach))
+    return max(0, shared - max(0, spare))
+
+
+def _all_zeros(p: Projection, pop: Population, spec: NeuronSpec) -> str:
+    problem = f"layer {p.name!r} quantizes to all zeros on {spec.weight_bits}-bit weights: "
+    if spec.weight_exponent == "projection":
+        return problem + (f"its weights stay below half an integer membrane unit of {pop.name!r} even at weight exponent 0 "
+                          "(the membrane scale is bounded by the threshold, the bias and the calibrated peak); "
+                          "rescale the layers or use a target with wider state_bits")
+    return problem + (f"its weights are below 1/{spec.weight_max} of the largest weight into {pop.name!r}, which shares its weight "
+                      'exponent; rescale the layers, use wider weights or a target with neuron.weight_exponent = "projection"')
 
 
 def _or_neurons(pop: Population, projections: list[Projection], spec: NeuronSpec) -> tuple[QPopulation, list[Projection]]:

@@ -88,11 +88,13 @@ def expand(p: Projection, src_shape: tuple[int, ...], dst_shape: tuple[int, ...]
 
 @dataclass(frozen=True, eq=False)
 class Synapses:
-    """All spike-driven synapses as CSR rows by source id: ``target[indptr[s]:indptr[s+1]]``."""
+    """All spike-driven synapses as CSR rows by source id: ``target[indptr[s]:indptr[s+1]]``;
+    a synapse delivers ``weight * 2**shift``, ``shift`` its projection's weight exponent."""
 
     indptr: np.ndarray  # int64 [S + 1]
     target: np.ndarray  # int32 [nnz], global neuron id
     weight: np.ndarray  # int16 [nnz]
+    shift: np.ndarray  # int8 [nnz]
 
     @property
     def count(self) -> int:
@@ -107,16 +109,18 @@ def build_synapses(qgraph: QGraph, index: NeuronIndex) -> Synapses:
     source = np.empty(total, np.int32)
     target = np.empty(total, np.int32)
     weight = np.empty(total, np.int16)
+    shift = np.empty(total, np.int8)
     cursor = 0
     for p, (src, dst, w) in zip(parts, expanded):
         n = src.size
         source[cursor:cursor + n] = src + np.int32(index.offsets[p.src])
         target[cursor:cursor + n] = dst + np.int32(index.offsets[p.dst])
         weight[cursor:cursor + n] = w
+        shift[cursor:cursor + n] = p.shift
         cursor += n
     del expanded
     order = np.argsort(source, kind="stable")
     indptr = np.zeros(index.sources + 1, np.int64)
     np.cumsum(np.bincount(source, minlength=index.sources), out=indptr[1:])
     del source
-    return Synapses(indptr, target[order], weight[order])
+    return Synapses(indptr, target[order], weight[order], shift[order])

@@ -33,6 +33,7 @@ BASE = NeuronSpec(
     synaptic_delay=0,
     per_channel_weight_scales=True,
     synaptic_current=True,
+    weight_exponent="projection",
 )
 """The neuron of the built-in generic-core target."""
 

@@ -30,8 +30,12 @@ Quantities (all integers)
 
 The update, per neuron, per timestep, in this order
 ---------------------------------------------------
-1. Input. J = sum over incoming synapses of w*s, plus bias, accumulated exactly in int64
-   with no saturation or wrap, so splitting a neuron's fan-in across cores cannot change J.
+1. Input. J = sum over incoming projections p of (sum over p's synapses of w*s) * 2**e_p,
+   plus bias, accumulated exactly in int64 with no saturation or wrap, so splitting a
+   neuron's fan-in across cores cannot change J. e_p >= 0 is p's weight exponent: one per
+   layer, shared by every projection into it, when weight_exponent = "population"; each
+   projection's own when weight_exponent = "projection" (so a weak projection keeps its
+   resolution next to a strong one). Real-valued (dense) inputs may also shift right.
 1b. Synaptic current, only for a layer with a current decay (a CUBA layer; it needs
    synaptic_current = true): a second state i, a signed state_bits integer that starts at 0
    and is never reset, is leaked exactly as step 2 leaks v, with the layer's current decay
@@ -71,7 +75,8 @@ The generic-core choice
 -----------------------
 rounding toward zero, saturate, threshold compare >=, reset to zero, 1 spike per step,
 synaptic delay 0 (so it agrees step for step with the PyTorch model), multiplicative decay
-with 12 fraction bits, 8-bit weights, 24-bit membrane, per-channel weight scales allowed,
+with 12 fraction bits, 8-bit weights with a weight exponent per projection (as Loihi's per
+synapse group), 24-bit membrane, per-channel weight scales allowed,
 and a 24-bit synaptic current for CUBA layers (Loihi's compartment current u).
 """
 
@@ -89,6 +94,7 @@ Rounding = Literal["floor", "toward_zero"]
 Overflow = Literal["saturate", "wrap"]
 Compare = Literal[">=", ">"]
 Reset = Literal["zero", "subtract"]
+WeightExponent = Literal["population", "projection"]
 
 
 @dataclass(frozen=True)
@@ -118,6 +124,7 @@ class NeuronSpec:
     synaptic_delay: int = bounded(0, 1)
     per_channel_weight_scales: bool
     synaptic_current: bool = False  # optional in target files, so targets written before CUBA support still load
+    weight_exponent: WeightExponent = "population"  # optional, so targets written before per-projection exponents still load
 
     def __post_init__(self) -> None:
         check_fields(self)

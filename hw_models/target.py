@@ -3,7 +3,8 @@
 A target file has the top-level keys `name`, `description` and the tables [chip], [core],
 [neuron], [energy], [timing] and [sources]; every key of every table is required, except
 those with a default (``neuron.synaptic_current``, false: targets written before CUBA
-neurons still load), and no other key is accepted. [sources] maps a dotted field path (``core.neurons_per_core``, or a
+neurons still load; ``neuron.weight_exponent``, "population": targets written before per-projection
+exponents still load), and no other key is accepted. [sources] maps a dotted field path (``core.neurons_per_core``, or a
 table name such as ``energy``) to its citation; it may be empty. Built-in targets are the
 files in `snnmap.hw_models.targets`, read with importlib.resources.
 """

@@ -1,8 +1,24 @@
+import os
+
 import numpy as np
 import pytest
 import torch
+from hypothesis import settings
 
 from snnmap.models import build_model, scale_to_spike
+
+# Property tests: CI runs the "ci" profile, derandomized (the same examples every run, so it
+# cannot fail at random); `HYPOTHESIS_PROFILE=deep pytest --hypothesis-seed=N` runs every
+# property test on 1,000 random examples (HYPOTHESIS_DEEP_EXAMPLES to change), before a release.
+PROFILE = os.environ.get("HYPOTHESIS_PROFILE", "ci")
+settings.register_profile("ci", derandomize=True, database=None, print_blob=True)
+settings.register_profile("deep", database=None, print_blob=True)
+settings.load_profile(PROFILE)
+
+
+def examples(ci: int) -> int:
+    """A property test's example count: ``ci`` under the CI profile, the deep count under "deep"."""
+    return int(os.environ.get("HYPOTHESIS_DEEP_EXAMPLES", 1000)) if PROFILE == "deep" else ci
 
 
 def lidar_like(frames: int, batch: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:

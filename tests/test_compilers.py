@@ -10,6 +10,7 @@ from snnmap import SnnmapError
 from snnmap.compilers.lower import LoweringError, lower
 from snnmap.compilers.partition import PartitionError
 from snnmap.compilers.pipeline import compile_graph
+from snnmap.bundle import read_bundle, write_bundle
 from snnmap.compilers.program import load_program, save_program
 from snnmap.compilers.qgraph import load_qgraph, save_qgraph
 from snnmap.compilers.quantize import QuantizationError, QuantizationWarning, quantize
@@ -75,13 +76,38 @@ def _single_lif_graph(weight, alpha=0.5, gain=0.5):
     return Graph(nodes, [Edge("x", "fc"), Edge("fc", "lif"), Edge("lif", "out")])
 
 
-def test_a_projection_that_quantizes_to_zero_is_an_error():
-    nodes = {"a": ir.Input((2,)), "b": ir.Input((2,)), "cat": ir.Concat(), "fc": ir.Linear(f32([[1.0, 1.0, 1e-4, 1e-4]])),
+def _two_projections(weak: float):
+    """One LIF fed by two projections (a Concat split), the second ``weak`` times the first."""
+    nodes = {"a": ir.Input((2,)), "b": ir.Input((2,)), "cat": ir.Concat(), "fc": ir.Linear(f32([[1.0, 1.0, weak, weak]])),
              "lif": ir.LIF(alpha=f32(0.5), gain=f32(1.0), v_threshold=f32(1.0)), "out": ir.Output()}
     graph = Graph(nodes, [Edge("a", "cat", 0), Edge("b", "cat", 1), Edge("cat", "fc"), Edge("fc", "lif"), Edge("lif", "out")])
-    spiking = lower(graph)
-    inputs = {"a": np.ones((4, 1, 2), np.float32), "b": np.ones((4, 1, 2), np.float32)}
-    with pytest.raises(QuantizationError, match=r"layer 'fc\[b\]' quantizes to all zeros"):
+    return lower(graph), {"a": np.ones((4, 1, 2), np.float32), "b": np.ones((4, 1, 2), np.float32)}
+
+
+def _with_neuron(name: str, **neuron):
+    target = load_target(name)
+    return dataclasses.replace(target, neuron=dataclasses.replace(target.neuron, **neuron))
+
+
+def test_a_weak_projection_is_refused_under_one_shared_exponent():
+    spiking, inputs = _two_projections(1e-4)
+    with pytest.raises(QuantizationError, match=r"layer 'fc\[b\]' quantizes to all zeros.*weight_exponent = \"projection\""):
+        quantize(spiking, _with_neuron("generic-core", weight_exponent="population"), inputs)
+
+
+def test_a_weak_projection_keeps_its_resolution_with_its_own_exponent():
+    spiking, inputs = _two_projections(1e-4)
+    qgraph = quantize(spiking, load_target("generic-core"), inputs)
+    strong, weak = qgraph.projections
+    assert np.abs(strong.weight).max() == 127 and 64 <= np.abs(weak.weight).max() <= 127  # both use the top bit of 8
+    assert strong.shift - weak.shift == 13  # 1e-4 ~ 2**-13.3: the weak one keeps 13 more bits
+    fine = np.ldexp(weak.weight.astype(float), weak.shift) / np.ldexp(strong.weight.astype(float), strong.shift)
+    np.testing.assert_allclose(fine, 1e-4, rtol=0.01)
+
+
+def test_a_projection_below_half_a_membrane_unit_is_refused_even_with_its_own_exponent():
+    spiking, inputs = _two_projections(1e-9)
+    with pytest.raises(QuantizationError, match=r"layer 'fc\[b\]' quantizes to all zeros.*even at weight exponent 0"):
         quantize(spiking, load_target("generic-core"), inputs)
 
 
@@ -119,8 +145,8 @@ def test_program_and_qgraph_files_round_trip(paper_compiled, tmp_path, paper_fra
     a, b = run_reference(qgraph, small), run_reference(compiled.qgraph, small)
     assert all(np.array_equal(a.spikes[n], b.spikes[n]) for n in a.spikes)
     document = json.loads((tmp_path / "program.json").read_text())
-    (tmp_path / "program.json").write_text(json.dumps({**document, "version": 2}))
-    with pytest.raises(SnnmapError, match="snnmap-program version 2 is not supported"):
+    (tmp_path / "program.json").write_text(json.dumps({**document, "version": 99}))
+    with pytest.raises(SnnmapError, match="snnmap-program version 99 is not supported"):
         load_program(tmp_path)
     (tmp_path / "program.json").write_text(json.dumps(document))
     (tmp_path / "program.npz").write_bytes(b"truncated")
@@ -155,3 +181,23 @@ def test_fan_out_budget_shrinks_the_cores_of_the_layer_that_reaches_too_far():
     assert np.unique(compiled.program.core_of[a.offset:a.offset + a.size]).size >= 2
     with pytest.raises(PartitionError, match="routing entries"):
         compile_graph(graph, _shrunk(neurons_per_core=8, max_fanout=4), {"x": np.ones((2, 1, 8), np.float32)})
+
+
+def test_a_version_1_program_with_one_exponent_per_population_still_loads(paper_compiled, tmp_path, paper_frames):
+    """Folders compiled before per-projection exponents: the population's exponent goes to each synapse into it."""
+    from snnmap.sim import simulate
+
+    compiled, _ = paper_compiled
+    save_program(compiled.program, tmp_path)
+    document, arrays = read_bundle(tmp_path / "program.json", "snnmap-program", (2,))
+    program = compiled.program
+    shifts = {pop.name: int(np.unique(program.synapse_shift[np.isin(program.synapse_target, np.arange(pop.offset, pop.offset + pop.size))]).max(initial=0))
+              for pop in program.populations}
+    old = {**{k: v for k, v in document.items() if k != "npz_sha256"}, "version": 1,
+           "populations": [{**p, "shift": shifts[p["name"]]} for p in document["populations"]]}
+    write_bundle(tmp_path / "program.json", old, {k: v for k, v in arrays.items() if k != "synapse_shift"})
+    loaded = load_program(tmp_path)
+    np.testing.assert_array_equal(loaded.synapse_shift, program.synapse_shift)
+    small = {k: v[:3] for k, v in paper_frames.items()}
+    a, b = simulate(loaded, small), simulate(program, small)
+    assert all(np.array_equal(a.spikes[n], b.spikes[n]) for n in a.spikes)

@@ -12,6 +12,7 @@ from snnmap.data.geometry import point_segment_distance, ray_cast, segment_dista
 from snnmap.data.lidar import LidarSpec, scan_frames
 from snnmap.data.spikes import SpikeGrid, polar_to_sensor, spike_frames
 from snnmap.errors import SnnmapError
+from conftest import examples
 
 GRID = SpikeGrid()
 EXACT = LidarSpec(accuracy=((1e9, 0.0),), accuracy_far=0.0, dropout=0.0)
@@ -58,7 +59,7 @@ def test_known_walls_land_in_expected_cells():
     assert (on_known | room).all()
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(
     row=st.integers(0, 58),
     col=st.integers(0, 58),

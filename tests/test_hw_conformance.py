@@ -14,6 +14,7 @@ from snnmap.errors import SnnmapError
 from snnmap.hw_models.conformance import BASE, check_conformance, check_current_conformance, load_vectors
 from snnmap.hw_models.neuron import NeuronParams, NeuronSpec
 from snnmap.hw_models.target import load_target
+from conftest import examples
 
 
 def _round(x: Fraction, rounding: str) -> int:
@@ -145,7 +146,7 @@ _specs = st.builds(
 )
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(_specs, st.data())
 def test_oracle_keeps_the_membrane_in_range(spec: NeuronSpec, data: st.DataObject) -> None:
     p = NeuronParams(

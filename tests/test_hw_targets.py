@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from snnmap.errors import SnnmapError
 from snnmap.hw_models.neuron import NeuronSpec
 from snnmap.hw_models.target import Target, field_paths, list_targets, load_target
+from conftest import examples
 
 _BUILTIN_TEXT = resources.files("snnmap.hw_models.targets").joinpath("generic-core.toml").read_text("utf-8")
 _BUILTIN = tomllib.loads(_BUILTIN_TEXT)
@@ -242,7 +243,7 @@ _neuron_values = st.fixed_dictionaries(
 )
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(_neuron_values)
 def test_random_valid_specs_load(tmp_path: Path, neuron: dict[str, Any]) -> None:
     assert load_target(_write(tmp_path, _variant(neuron=neuron))).neuron == NeuronSpec(**neuron)
@@ -258,7 +259,7 @@ _RANGES = {
 }
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.sampled_from(sorted(_RANGES)), st.data())
 def test_random_out_of_range_rejected(tmp_path: Path, key: str, data: st.DataObject) -> None:
     lo, hi = _RANGES[key]

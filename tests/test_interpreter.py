@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch import nn
 
-from conftest import lidar_like, spiking_snn
+from conftest import examples, lidar_like, spiking_snn
 from snnmap import SnnmapError
 from snnmap import nn as snn
 from snnmap.frontends import from_torch
@@ -62,7 +62,7 @@ def test_input_shape_errors():
         run_graph(graph, {"lidar": np.zeros((2, 1, 1, 59, 59), np.float32), "kinematics": np.zeros((2, 1, 4), np.float32)})
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40), deadline=None)
 @given(data=st.data(), seed=st.integers(0, 2**16), scale=st.sampled_from([1.0, 3.0, 10.0]))
 def test_random_networks_match_torch_exactly(data, seed, scale):
     channels, size = data.draw(st.integers(1, 3)), data.draw(st.integers(5, 10))

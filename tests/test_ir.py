@@ -12,6 +12,7 @@ from snnmap import ir
 from snnmap.frontends import from_torch
 from snnmap.ir import Edge, Graph, IRError
 from snnmap.models import build_model
+from conftest import examples
 
 
 def f32(*shape, seed=0):
@@ -109,7 +110,7 @@ def test_load_rejects_unknown_ops(tmp_path):
         ir.load_graph(tmp_path / "g")
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(
     size=st.integers(4, 20), channels=st.integers(1, 4), kernel=st.integers(1, 5), stride=st.integers(1, 3),
     padding=st.integers(0, 2), dilation=st.integers(1, 2), pool=st.integers(1, 3), pool_pad=st.integers(0, 1),

@@ -13,6 +13,7 @@ from snnmap.compilers.placement import Placement, place
 from snnmap.errors import SnnmapError
 from snnmap.hw_models import load_target
 from snnmap.hw_models.target import Chip
+from conftest import examples
 
 GENERIC = load_target("generic-core").chip
 
@@ -96,7 +97,7 @@ def test_hop_costs_weight_the_axes() -> None:
     assert pl.cost_of(t) == pytest.approx(pl.cost_after)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40), deadline=None)
 @given(
     rows=st.integers(1, 3),
     cols=st.integers(1, 3),

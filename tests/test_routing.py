@@ -12,6 +12,7 @@ from snnmap.compilers.routing import path_hops, route
 from snnmap.errors import SnnmapError
 from snnmap.hw_models import load_target
 from snnmap.hw_models.target import Chip
+from conftest import examples
 
 GENERIC = load_target("generic-core").chip
 
@@ -48,7 +49,7 @@ def reference_route(pl, packets):
     return ew_links, ns_links, per_src
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(
     rows=st.integers(1, 4),
     cols=st.integers(1, 4),

@@ -1,12 +1,13 @@
 """The event simulator against the PyTorch integer reference: bit-exact on every input."""
 
 import dataclasses
+import re
 import warnings
 
 import numpy as np
 import pytest
 import torch
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 from snnmap.compilers.pipeline import compile_graph
 from snnmap.compilers.quantize import QuantizationWarning
@@ -19,6 +20,7 @@ from snnmap.ir.graph import Edge, Graph
 from snnmap.reference import integer_current, integer_step, run_reference
 from snnmap.sim import simulate
 from snnmap.sim.neuron import current_step, neuron_step
+from conftest import examples
 
 SPEC_VARIANTS = [
     {},
@@ -30,6 +32,8 @@ SPEC_VARIANTS = [
     {"reset": "subtract", "max_spikes_per_step": 3},
     {"weight_bits": 4},
     {"per_channel_weight_scales": False},
+    {"weight_exponent": "population"},
+    {"weight_exponent": "population", "weight_bits": 4},
 ]
 
 
@@ -132,11 +136,12 @@ def random_networks(draw):
 
 
 # outcomes that are correct refusals, not failures: a neuron too big for the tiny core,
-# OR neurons on a multi-spike target, alpha 1 on a shift-decay target
-REFUSALS = ("cannot fit one neuron", "OR neurons compute a max only for binary spikes", "shift decay always leaks")
+# OR neurons on a multi-spike target, alpha 1 on a shift-decay target, a projection too weak
+# for the weight format next to the others into its layer
+REFUSALS = ("cannot fit one neuron", "OR neurons compute a max only for binary spikes", "shift decay always leaks", "quantizes to all zeros")
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(case=random_networks(), neurons=st.sampled_from([3, 8, 32]), memory=st.sampled_from([400, 4000, 1 << 20]),
        variant=st.sampled_from(SPEC_VARIANTS))
 def test_random_networks_split_across_cores_and_chips_are_bit_exact(case, neurons, memory, variant):
@@ -147,11 +152,14 @@ def test_random_networks_split_across_cores_and_chips_are_bit_exact(case, neuron
             warnings.simplefilter("ignore", QuantizationWarning)
             compiled = compile_graph(graph, target, calibration)
     except SnnmapError as exc:
-        assert any(reason in str(exc) for reason in REFUSALS), exc
+        reason = next((reason for reason in REFUSALS if reason in str(exc)), None)
+        assert reason is not None, exc
+        event(f"refused: {reason}")  # counted by --hypothesis-show-statistics
         return
     fresh = {k: (rng.random(v.shape) < 0.5).astype(np.float32) if k == "image" else rng.standard_normal(v.shape).astype(np.float32) * 3
              for k, v in calibration.items()}
     assert_bit_exact(compiled.program, compiled.qgraph, fresh)
+    event("compiled and bit-exact")
     if neurons == 3 and compiled.program.neurons > 12:  # at most 3 neurons per core, 4 cores per chip
         assert compiled.program.cores > 4 and compiled.placement.n_chips > 1
 
@@ -276,7 +284,7 @@ def test_feedback_from_a_later_layer_is_exact_in_the_references_and_on_the_simul
     assert trace.counters["sops"].sum() == sops_from_spikes(compiled.qgraph, ref.spikes, fresh)[0]
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(25), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(case=random_networks())
 def test_random_networks_round_trip_through_nir(case, tmp_path_factory):
     """Export to NIR and read back is the identity on random graphs, CUBA, recurrent and readout layers included."""
@@ -313,3 +321,48 @@ def test_a_neuron_fed_only_through_a_delay_is_a_clear_error():
     graph = Graph(nodes, [Edge("l", "rec"), Edge("rec", "l", delay=1), Edge("l", "out"), Edge("x", "rec")])
     with pytest.raises(SnnmapError, match="'l' \\(LIF\\) has only recurrent inputs"):
         graph.shapes()
+
+
+def _weak_next_to_strong(case: str, rng):
+    """The three networks the deep property run refused under one exponent per layer: a conv
+    beside a strong recurrent conv onto its layer; a recurrent Linear beside a strong
+    feed-forward one; one half of a Concat-split Linear beside the other half."""
+    f = lambda v: np.asarray(v, np.float32)  # noqa: E731
+    w = lambda scale, *shape: (rng.standard_normal(shape) * scale).astype(np.float32)  # noqa: E731
+    lif = lambda: ir.LIF(f(0.5), f(1.0), f(1.0))  # noqa: E731
+    if case == "recurrent conv":
+        nodes = {"x": ir.Input((1, 5, 5)), "conv0": ir.Conv2d(w(0.6, 2, 1, 3, 3), None, 1, 1), "lif0": lif(),
+                 "rec0": ir.Conv2d(w(300.0, 2, 2, 3, 3), None, 1, 1), "flat": ir.Flatten(), "fc": ir.Linear(w(0.5, 3, 50)),
+                 "fc_lif": lif(), "out": ir.Output()}
+        edges = [Edge("x", "conv0"), Edge("conv0", "lif0"), Edge("lif0", "rec0"), Edge("rec0", "lif0", delay=1), Edge("lif0", "flat"),
+                 Edge("flat", "fc"), Edge("fc", "fc_lif"), Edge("fc_lif", "out")]
+        return Graph(nodes, edges), {}
+    if case == "recurrent linear":
+        nodes = {"x": ir.Input((1, 4, 4)), "flat": ir.Flatten(), "fc": ir.Linear(w(1.0, 3, 16)), "fc_lif": lif(),
+                 "fc_rec": ir.Linear(w(0.02, 3, 3)), "out": ir.Output()}
+        edges = [Edge("x", "flat"), Edge("flat", "fc"), Edge("fc", "fc_lif"), Edge("fc_lif", "fc_rec"), Edge("fc_rec", "fc_lif", delay=1),
+                 Edge("fc_lif", "out")]
+        return Graph(nodes, edges), {"weight_bits": 4}
+    nodes = {"x": ir.Input((1, 4, 4)), "pool0": ir.MaxPool2d(2), "flat": ir.Flatten(), "kin": ir.Input((3,)), "fk": ir.Linear(w(1.0, 4, 3)),
+             "fk_lif": lif(), "cat": ir.Concat(), "fc": ir.Linear(np.concatenate([w(0.02, 2, 4), w(2.0, 2, 4)], axis=1)),
+             "fc_lif": lif(), "out": ir.Output()}
+    edges = [Edge("x", "pool0"), Edge("pool0", "flat"), Edge("kin", "fk"), Edge("fk", "fk_lif"), Edge("flat", "cat", 0), Edge("fk_lif", "cat", 1),
+             Edge("cat", "fc"), Edge("fc", "fc_lif"), Edge("fc_lif", "out")]
+    return Graph(nodes, edges), {"weight_bits": 4}
+
+
+@pytest.mark.parametrize("case, weak", [("recurrent conv", "conv0"), ("recurrent linear", "fc_rec"), ("concat split", "fc[pool0]")])
+def test_a_weak_projection_beside_a_strong_one_compiles_with_its_own_exponent(case, weak, rng):
+    graph, neuron = _weak_next_to_strong(case, rng)
+    inputs = {"x": (rng.random((8, 2, *graph.nodes["x"].shape)) < 0.5).astype(np.float32)}
+    if "kin" in graph.nodes:
+        inputs["kin"] = rng.standard_normal((8, 2, 3)).astype(np.float32)
+    with pytest.raises(SnnmapError, match=f"layer {re.escape(repr(weak))} quantizes to all zeros"):
+        compile_graph(graph, tiny_target(8, 4000, weight_exponent="population", **neuron), inputs)
+    compiled = compile_graph(graph, tiny_target(8, 4000, **neuron), inputs)
+    shifts = {p.name: p.shift for p in compiled.qgraph.projections}
+    assert shifts[weak] < max(shifts.values()) and np.abs(next(p.weight for p in compiled.qgraph.projections if p.name == weak)).max() > 0
+    fresh = {k: (rng.random(v.shape) < 0.5).astype(np.float32) if k == "x" else rng.standard_normal(v.shape).astype(np.float32) for k, v in inputs.items()}
+    _, ref = assert_bit_exact(compiled.program, compiled.qgraph, fresh)
+    layer = next(p.dst for p in compiled.qgraph.projections if p.name == weak)
+    assert 0 < ref.spikes[layer].mean() < 1, "the layer the weak projection feeds should fire, but not always"

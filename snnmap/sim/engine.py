@@ -57,7 +57,7 @@ class _Machine:
         self.acc = np.zeros(batch * program.neurons)  # synaptic input per neuron, kept across steps for recurrent synapses
         t = program.target
         self.cores = program.cores
-        self.weight = program.synapse_weight.astype(np.float64)
+        self.weight = np.ldexp(program.synapse_weight.astype(np.float64), program.synapse_shift)  # what each synapse delivers: w * 2**e
         # per route entry: the sending core (host for inputs), hops, and the per-hop latency
         route_source = np.repeat(np.arange(program.sources), np.diff(program.route_indptr))
         host = np.zeros(1, np.int32)
@@ -138,7 +138,7 @@ class _Machine:
         acc_view = acc.reshape(B, N)
         for wave, pop in enumerate(p.populations, start=1):
             lo, hi = pop.offset, pop.offset + pop.size
-            synaptic = np.rint(acc_view[:, lo:hi]).astype(np.int64) << pop.shift
+            synaptic = np.rint(acc_view[:, lo:hi]).astype(np.int64)
             acc_view[:, lo:hi] = 0  # a population's spikes onto itself (recurrent) now accumulate for the next step
             current = synaptic + dense_current[:, lo:hi] + p.bias[lo:hi]
             if pop.current_decay is not None:
