@@ -1,6 +1,6 @@
 """The compiler: one explicit list of passes from a float Graph to a Program.
 
-    lower -> quantize -> expand synapses -> partition -> place -> build program
+    lower -> retime -> quantize -> expand synapses -> partition -> place -> build program
 
 Each pass is a plain function; after each one the pipeline checks the value it made
 and, on failure, names the pass and the passes that ran before it.
@@ -20,7 +20,7 @@ from snnmap.compilers.partition import Partition, core_traffic, partition
 from snnmap.compilers.placement import Placement, place
 from snnmap.compilers.program import Program, build_program
 from snnmap.compilers.qgraph import Encoding, QGraph, SpikingGraph
-from snnmap.compilers.quantize import quantization_summary, quantize
+from snnmap.compilers.quantize import quantization_summary, quantize, retime
 from snnmap.compilers.synapses import NeuronIndex, Synapses, build_synapses
 from snnmap.errors import SnnmapError
 from snnmap.hw_models.neuron import NeuronParams
@@ -50,12 +50,16 @@ class Compiled:
     program: Program
 
 
-def input_encodings(graph: Graph, calibration: Mapping[str, np.ndarray]) -> dict[str, Encoding]:
+def input_encodings(graph: Graph, calibration: Mapping[str, np.ndarray], max_events: int = 1) -> dict[str, Encoding]:
     """Each input's encoding: as the model declares it (``graph.metadata["input_encodings"]``),
-    else "spikes" when all its calibration values are 0 or 1 and "dense" otherwise."""
+    else "spikes" when all its calibration values are event counts the target takes (0 or 1,
+    or whole numbers 0..``max_events``) and "dense" otherwise."""
     declared = dict(graph.metadata.get("input_encodings", {}))
-    return {name: declared.get(name) or ("spikes" if np.isin(np.asarray(calibration[name]), (0, 1)).all() else "dense")
-            for name in graph.input_names}
+
+    def events(values: np.ndarray) -> bool:
+        return bool(np.all((values >= 0) & (values <= max_events) & (values == np.round(values))))
+
+    return {name: declared.get(name) or ("spikes" if events(np.asarray(calibration[name])) else "dense") for name in graph.input_names}
 
 
 def source_rates(index: NeuronIndex, qgraph: QGraph, run: IntegerRun, calibration: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -130,7 +134,8 @@ def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarr
         bar.update()
         return value
 
-    spiking = run("lower", lower, graph, input_encodings(graph, calibration))
+    spiking = run("lower", lower, graph, input_encodings(graph, calibration, target.neuron.max_input_events))
+    spiking = run("retime", retime, spiking, target.neuron)
     float_run = run_float(spiking, calibration)
     qgraph = run("quantize", quantize, spiking, target, calibration, float_run, check=_check_qgraph)
     integer_run = run_reference(qgraph, calibration)

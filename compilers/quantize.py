@@ -21,6 +21,7 @@ projections shift by ``e_p - m``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from collections.abc import Mapping
@@ -79,13 +80,46 @@ def _decay(spec: NeuronSpec, alpha: float, name: str) -> int:
 
 
 def _current_decay(spec: NeuronSpec, pop: Population) -> int | None:
-    """The CUBA current's decay constant; None when the layer has no current memory."""
-    if not pop.alpha_syn:
+    """The CUBA current's decay constant; None when the layer has no current memory. On a
+    target whose neurons always have one, a plain layer gets a current that forgets each step."""
+    if not pop.alpha_syn and not spec.current_required:
         return None
     if not spec.synaptic_current:
         raise QuantizationError(f"LIF {pop.name!r} has a synaptic current (alpha_syn {pop.alpha_syn:g}) but the target's neurons have none; "
                                 "use a target with neuron.synaptic_current = true")
+    if not pop.alpha_syn and spec.current_update == "add_then_leak":
+        raise QuantizationError(f"{'max pool' if pop.kind == 'pool' else 'LIF'} {pop.name!r} has no synaptic current, but the target's neurons "
+                                "leak every input through a current before it reaches the membrane; train the layer with a synaptic "
+                                "current (a CUBA LIF: snnTorch Synaptic, NIR CubaLIF, alpha_syn > 0)")
     return _decay(spec, pop.alpha_syn, f"{pop.name} (current)")
+
+
+def _current_gain(spec: NeuronSpec, pop: Population) -> float:
+    """Factor on the weights that keeps the current register at M g I: 1/alpha_syn when the
+    register leaks the step's input before the membrane reads it (add_then_leak), else 1."""
+    return 1.0 / pop.alpha_syn if spec.current_update == "add_then_leak" and pop.alpha_syn else 1.0
+
+
+def retime(network: SpikingGraph, spec: NeuronSpec) -> SpikingGraph:
+    """The network as the target times it: under synaptic_delay 1 every projection from a
+    population delivers one step later (inputs still arrive in their own step)."""
+    if not spec.synaptic_delay:
+        return network
+    delayed = tuple(dataclasses.replace(p, delay=1) if p.src in network.populations else p for p in network.projections)
+    return dataclasses.replace(network, projections=delayed)
+
+
+def _check_per_event(network: SpikingGraph, spec: NeuronSpec) -> None:
+    """Per-event saturation orders single source neurons: only spike inputs and Linear projections have them."""
+    if spec.accumulation != "saturate_per_event":
+        return
+    for port in network.inputs.values():
+        if port.encoding != "spikes":
+            raise QuantizationError(f"input {port.name!r} is real-valued, but this target takes event (spike) inputs only; encode it as spikes")
+    for p in network.projections:
+        if p.op != "linear":
+            raise QuantizationError(f"layer {p.layer!r} is a {'convolution' if p.op == 'conv2d' else 'pooling'}; this target's neurons take "
+                                    "fully connected (Linear) weights only; flatten the input and use Linear layers")
 
 
 def _dense_port(port: InputPort, values: np.ndarray) -> InputPort:
@@ -103,11 +137,12 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
     _check_exact_accumulation(pop.name, projections, spec)
     if pop.kind == "pool":
         return _or_neurons(pop, projections, spec)
-    gain = _per_channel(pop.gain, shape)
+    gain = _per_channel(pop.gain, shape) * _current_gain(spec, pop)
     threshold = _per_channel(pop.v_threshold, shape)
     drive = gain * np.max([_weight_extent(p, channels) for p in projections], axis=0)
-    bias = gain * _per_channel(pop.bias, shape)
+    bias = gain * _per_channel(pop.bias, shape) * _membrane_bias_gain(spec, pop)
     readout = pop.kind == "readout"  # never fires: its threshold (+inf) bounds nothing, its peak bounds the scale
+    peak = peak * _current_gain(spec, pop)  # an add-then-leak register holds I / alpha_syn before its leak
     reach = peak if readout else np.maximum(peak, threshold)
     room = HEADROOM * spec.state_max / np.where(reach > 0, reach, 1.0)
     if not readout:
@@ -146,10 +181,23 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
     column = lambda v: np.broadcast_to(_channel_column(v, shape), shape).copy()  # noqa: E731
     strict = 1 if spec.threshold_compare == ">" else 0  # V >= theta  <=>  v > round(M theta) - 1 on integers
     q_threshold = np.full(channels, spec.threshold_max, np.int64) if readout else np.clip(np.rint(scale * threshold) - strict, 1, spec.threshold_max).astype(np.int64)
-    q_bias = np.clip(np.rint(np.broadcast_to(pop.bias * pop.gain, shape) * np.broadcast_to(_channel_column(scale, shape), shape)), spec.bias_min, spec.bias_max)
+    bias_units = pop.bias * pop.gain * _current_gain(spec, pop) * _membrane_bias_gain(spec, pop)
+    q_bias = np.clip(np.rint(np.broadcast_to(bias_units, shape) * np.broadcast_to(_channel_column(scale, shape), shape)), spec.bias_min, spec.bias_max)
     qpop = QPopulation(pop.name, shape, pop.kind, _decay(spec, pop.alpha, pop.name), column(q_threshold), q_bias.astype(np.int64),
                        column(scale), pop.alpha, float(gain.max()), _current_decay(spec, pop), pop.alpha_syn)
     return qpop, quantized
+
+
+def _membrane_bias_gain(spec: NeuronSpec, pop: Population) -> float:
+    """Factor that turns the float bias (added to the current, before its filter) into a
+    bias added to the membrane: the filter's steady-state gain, 1/(1 - alpha_syn), divided by
+    the current gain (the membrane bias does not pass the register); exact without a current."""
+    if spec.bias_target != "membrane":
+        return 1.0
+    if pop.alpha_syn >= 1.0 and np.any(pop.bias):
+        raise QuantizationError(f"LIF {pop.name!r}: its bias feeds a current without leak (a ramp), which a membrane bias cannot "
+                                "reproduce; remove the bias or give the current a leak (alpha_syn < 1)")
+    return 1.0 / ((1.0 - pop.alpha_syn) * _current_gain(spec, pop))
 
 
 def _own_exponent(p: Projection, shared: int, units: np.ndarray, channels: int, spec: NeuronSpec) -> int:
@@ -187,7 +235,8 @@ def _or_neurons(pop: Population, projections: list[Projection], spec: NeuronSpec
         raise QuantizationError(f"max pool {pop.name!r}: OR neurons need a leak that clears the membrane each step; this target has no leak")
     unit = 2 if spec.threshold_compare == ">" else 1
     shape = pop.shape
-    qpop = QPopulation(pop.name, shape, "pool", full_leak[spec.decay], np.ones(shape, np.int64), np.zeros(shape, np.int64), np.ones(shape), 0.0, 1.0)
+    qpop = QPopulation(pop.name, shape, "pool", full_leak[spec.decay], np.ones(shape, np.int64), np.zeros(shape, np.int64), np.ones(shape), 0.0, 1.0,
+                       _current_decay(spec, pop))
     return qpop, [p.with_weight(np.full_like(p.weight, unit), 0) for p in projections]
 
 
@@ -209,9 +258,8 @@ def _check_exact_accumulation(name: str, projections: list[Projection], spec: Ne
 def quantize(network: SpikingGraph, target: Target, calibration: Mapping[str, np.ndarray], float_run: FloatRun | None = None) -> QGraph:
     """Quantize ``network`` for ``target``, calibrating membrane scales on ``calibration`` inputs ``[T, B, ...]``."""
     spec = target.neuron
-    if spec.synaptic_delay != 0:
-        raise QuantizationError(f"target {target.name!r} has synaptic_delay {spec.synaptic_delay}; snnmap maps networks step for step "
-                                "(delay 0) only, set neuron.synaptic_delay = 0")
+    network = retime(network, spec)
+    _check_per_event(network, spec)
     float_run = float_run or run_float(network, calibration)
     ports = {name: _dense_port(port, np.asarray(calibration[name])) for name, port in network.inputs.items()}
     populations, projections = {}, []

@@ -28,9 +28,10 @@ class FieldError(SnnmapError):
         super().__init__(f"{owner}.{key} {problem}")
 
 
-def bounded(lo: float | None = None, hi: float | None = None) -> Any:
-    """A dataclass field whose value must lie in [lo, hi] (None: unbounded on that side)."""
-    return dataclasses.field(metadata={"lo": lo, "hi": hi})
+def bounded(lo: float | None = None, hi: float | None = None, default: Any = dataclasses.MISSING) -> Any:
+    """A dataclass field whose value must lie in [lo, hi] (None: unbounded on that side),
+    optional in target files when it has a ``default``."""
+    return dataclasses.field(default=default, metadata={"lo": lo, "hi": hi})
 
 
 def toml_repr(value: object) -> str:

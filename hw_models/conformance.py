@@ -34,13 +34,21 @@ BASE = NeuronSpec(
     per_channel_weight_scales=True,
     synaptic_current=True,
     weight_exponent="projection",
+    current_update="leak_then_add",
+    current_required=False,
+    bias_target="input",
+    membrane_saturation="once",
+    accumulation="exact",
+    output_max_spikes_per_step=0,
+    max_input_events=1,
 )
 """The neuron of the built-in generic-core target."""
 
 Step = Callable[[NeuronSpec, NeuronParams, np.ndarray, np.ndarray], tuple[Any, Any]]
 """step(spec, params, v, J) -> (v_new, spikes) on int64 arrays with one entry per neuron.
 
-J is the synaptic input sum(w*s) of the step, without bias; the step adds params.bias.
+J is the synaptic input sum(w*s) of the step, without bias; the step adds params.bias where
+the spec's bias_target puts it (into J, or onto the membrane in step 3).
 spikes are the spike counts k of the step (bools are accepted where k <= 1).
 """
 
@@ -61,6 +69,10 @@ class ConformanceVector:
 
 _SMALL = {"weight_bits": 8, "state_bits": 8, "threshold_bits": 8, "bias_bits": 8}
 """An 8-bit membrane, [-128, 127], so that the bounds are reached by small numbers."""
+
+_XYLO16 = {"weight_bits": 8, "state_bits": 16, "threshold_bits": 16, "bias_bits": 16, "decay": "shift", "rounding": "floor",
+           "reset": "subtract"}
+"""16-bit registers with floor shift decay and subtract reset (Xylo Audio 2's format; TARGETS.md)."""
 
 _Rows = Sequence[Sequence[int]]
 
@@ -212,6 +224,24 @@ _VECTORS = (
          {"decay": "none"}, (0, 1000, 0), [5, -5],
          [[1, -1], [1, -1]],
          [[6, -6], [7, -7]]),
+    _vec("membrane_bias_once", "bias on the membrane, bounded once: -30000 + 40000 - 20000; 30000 + 20000 saturates and fires",
+         {**_XYLO16, "decay": "none", "bias_target": "membrane"}, (0, 32767, -20000), [-30000, 30000],
+         [[40000, 40000]],
+         [[-10000, 0]],
+         [[0, 1]]),
+    _vec("membrane_per_term", "per-term saturation: d = sat(0 + 40000) = 32767, d = sat(d - 20000) = 12767, v = sat(v + d)",
+         {**_XYLO16, "decay": "none", "bias_target": "membrane", "membrane_saturation": "per_term"}, (0, 32767, -20000), [-30000, 30000],
+         [[40000, 40000]],
+         [[-17233, 0]],
+         [[0, 1]]),
+    _vec("per_term_leak_step_wraps", "per-term: shift 0 leaks -32768 by a step of 32768, which wraps to -32768 and pins it; 100 leaks to 0",
+         {**_XYLO16, "membrane_saturation": "per_term"}, (0, 32767, 0), [-32768, 100],
+         [[0, 5], [0, 0]],
+         [[-32768, 5], [-32768, 0]]),
+    _vec("once_leak_step_does_not_wrap", "bounded once, the same shift 0 leak clears -32768 to 0",
+         _XYLO16, (0, 32767, 0), [-32768, 100],
+         [[0, 5]],
+         [[0, 5]]),
 )
 
 
@@ -249,6 +279,12 @@ _CURRENT_VECTORS = (
              {**_SMALL, "overflow": "wrap"}, 4096, [120], [[10]], [[-126]]),
     _current("current_shift", "shift decay n = 1: 3 - R(3/2) = 3 - 1 = 2, then 2 - 1 = 1",
              {"decay": "shift"}, 1, [3], [[0], [0]], [[2], [1]]),
+    _current("add_then_leak_impulse", "input first, then the leak (Xylo): 100 -> 50 -> 25 -> 13 -> 7 -> 4 (minimum step 1)",
+             {**_XYLO16, "current_update": "add_then_leak"}, 1, [0], [[100], [0], [0], [0], [0]], [[50], [25], [13], [7], [4]]),
+    _current("add_then_leak_62", "shift 2: 62 - (62 >> 2) = 47 where leak-then-add keeps 62; then 47 + 62 = 109 -> 109 - 27 = 82",
+             {**_XYLO16, "current_update": "add_then_leak"}, 2, [0], [[62], [62]], [[47], [82]]),
+    _current("add_then_leak_saturates_first", "32000 + 1000 saturates to 32767 before the leak: 32767 - 16383 = 16384",
+             {**_XYLO16, "current_update": "add_then_leak"}, 1, [32000], [[1000]], [[16384]]),
 )
 
 

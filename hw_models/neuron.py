@@ -17,12 +17,14 @@ Quantities (all integers)
 - v: the membrane, a signed `state_bits` integer in [state_min, state_max]
   = [-(2**(state_bits-1)), 2**(state_bits-1) - 1].
 - w: weights, signed `weight_bits` integers in [weight_min, weight_max].
-- s: incoming spike counts, integers in 0..max_spikes_per_step (0 or 1 when that is 1).
+- s: incoming spike counts, integers in 0..max_spikes_per_step (0 or 1 when that is 1); a
+  network input carries 0..max_input_events events per channel per step (more are clipped).
 - bias: a signed `bias_bits` integer; theta: the threshold, 1..threshold_max where
   threshold_max = 2**(threshold_bits-1) - 1 (a signed register holding a positive value).
 - The decay constant of a layer, `NeuronParams.decay`, read according to `decay`:
   multiplicative: numerator d in 0..2**D with D = decay_bits (d = floor(alpha*2**D + 1/2),
-  see `NeuronSpec.decay_numerator`); shift: shift amount n in 0..state_bits; linear: leak L in
+  see `NeuronSpec.decay_numerator`); shift: shift amount n in 0..min(state_bits, 2**D - 1), a
+  D-bit register; linear: leak L in
   0..state_max; none: ignored.
 - R(x), applied to the exact rational x: floor(x) when rounding = "floor", trunc(x)
   (round toward zero) when rounding = "toward_zero". The two differ only for negative x
@@ -31,16 +33,26 @@ Quantities (all integers)
 The update, per neuron, per timestep, in this order
 ---------------------------------------------------
 1. Input. J = sum over incoming projections p of (sum over p's synapses of w*s) * 2**e_p,
-   plus bias, accumulated exactly in int64 with no saturation or wrap, so splitting a
-   neuron's fan-in across cores cannot change J. e_p >= 0 is p's weight exponent: one per
+   plus the bias when bias_target = "input", accumulated exactly in int64 with no
+   saturation or wrap, so splitting a neuron's fan-in across cores cannot change J. e_p >= 0 is p's weight exponent: one per
    layer, shared by every projection into it, when weight_exponent = "population"; each
    projection's own when weight_exponent = "projection" (so a weak projection keeps its
    resolution next to a strong one). Real-valued (dense) inputs may also shift right.
 1b. Synaptic current, only for a layer with a current decay (a CUBA layer; it needs
-   synaptic_current = true): a second state i, a signed state_bits integer that starts at 0
-   and is never reset, is leaked exactly as step 2 leaks v, with the layer's current decay
-   constant in place of its decay; then i = bound(i' + J) with bound the clip or wrap of
-   step 3; and J = i from here on. A layer without a current decay skips this step.
+   synaptic_current = true; current_required = true means every layer must have one): a
+   second state i, a signed state_bits integer that starts at 0 and is never reset. With
+   leak(x) the leak of step 2 applied with the layer's current decay constant and bound the
+   clip or wrap of step 3:
+   - current_update = "leak_then_add": i = bound(leak(i) + J)
+   - current_update = "add_then_leak": i = leak(bound(i + J))  (the input of this step is
+     already leaked once when it reaches the membrane)
+   With accumulation = "saturate_per_event", bound(x + J) is replaced by adding the
+   contributions one source neuron at a time, x = bound(x + c_j) for each source j in
+   ascending order: network inputs first (by port, then channel) in this step, then the
+   neurons of the populations (by population, then flat index) that fired in the previous
+   step; c_j is j's spike count times its weights into this neuron (times 2**e_p). This
+   needs synaptic_delay = 1, current_required = true and bias_target = "membrane".
+   Then J = i from here on. A layer without a current decay skips this step.
 2. Leak, giving v' from v:
    - multiplicative: v' = R(v*d / 2**D)   (d = 2**D keeps v; d = 0 gives v' = 0;
                      under floor, v = -1 stays -1 for every 0 < d < 2**D)
@@ -48,11 +60,16 @@ The update, per neuron, per timestep, in this order
                      (a minimum step of one toward zero; n = 0 gives v' = 0)
    - linear:         v' = v - sign(v)*min(|v|, L)
    - none:           v' = v
-3. Integrate. u = v' + J (exact); then v = clip(u, state_min, state_max) when
-   overflow = "saturate", or v = ((u - state_min) mod 2**state_bits) + state_min when
-   overflow = "wrap".
+3. Integrate, with b the bias when bias_target = "membrane" and 0 otherwise, and bound(u)
+   = clip(u, state_min, state_max) when overflow = "saturate", or
+   ((u - state_min) mod 2**state_bits) + state_min when overflow = "wrap":
+   - membrane_saturation = "once":     v = bound(v' + J + b)  (exact sum, bounded once)
+   - membrane_saturation = "per_term": l = wrap(v' - v) (the leak step, held in a
+     state_bits register: it wraps even under saturate); d = bound(l + J); d = bound(d + b);
+     v = bound(v + d)
 4. Fire. With c(x) meaning x >= theta (threshold_compare ">=") or x > theta (">"), the
-   neuron emits k spikes, k the largest integer in 0..M (M = max_spikes_per_step) with
+   neuron emits k spikes, k the largest integer in 0..M with M = max_spikes_per_step, or
+   output_max_spikes_per_step for a population that drives a network output (0: the same), with
    c(v - (j-1)*theta) for every j in 1..k. So k = 1 if c(v) else 0 when
    max_spikes_per_step = 1; for ">=" k = min(M, v // theta) and for ">" k = min(M, (v-1) // theta)
    when c(v) holds.
@@ -63,7 +80,10 @@ A readout layer (neurons without spikes: NIR's LI, I and CubaLI) skips steps 4 a
 membrane after step 3 is its output at every step (as a probe on Loihi reads it).
 
 Between layers: spikes a layer emits in step t are the s of the next layer in step
-t + synaptic_delay (0: the same step, layers evaluated in topological order; 1: the next).
+t + synaptic_delay (0: the same step, layers evaluated in topological order; 1: the next,
+so all layers of a step work on the previous step's spikes). A recurrent or feedback
+projection always delivers in the next step. Network inputs are delivered in the step they
+are given, whatever the delay.
 The membrane starts at 0 unless stated otherwise; the leak of a step acts on the membrane
 left by the previous step's reset.
 
@@ -87,7 +107,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from snnmap.errors import SnnmapError
-from snnmap.hw_models._fields import FieldError, bounded, check_fields
+from snnmap.hw_models._fields import FieldError, bounded, check_fields, toml_repr
 
 Decay = Literal["multiplicative", "shift", "linear", "none"]
 Rounding = Literal["floor", "toward_zero"]
@@ -95,6 +115,10 @@ Overflow = Literal["saturate", "wrap"]
 Compare = Literal[">=", ">"]
 Reset = Literal["zero", "subtract"]
 WeightExponent = Literal["population", "projection"]
+CurrentUpdate = Literal["leak_then_add", "add_then_leak"]
+BiasTarget = Literal["input", "membrane"]
+MembraneSaturation = Literal["once", "per_term"]
+Accumulation = Literal["exact", "saturate_per_event"]
 
 
 @dataclass(frozen=True)
@@ -125,6 +149,14 @@ class NeuronSpec:
     per_channel_weight_scales: bool
     synaptic_current: bool = False  # optional in target files, so targets written before CUBA support still load
     weight_exponent: WeightExponent = "population"  # optional, so targets written before per-projection exponents still load
+    # optional, with the defaults every target before the real-chip options had:
+    current_update: CurrentUpdate = "leak_then_add"
+    current_required: bool = False
+    bias_target: BiasTarget = "input"
+    membrane_saturation: MembraneSaturation = "once"
+    accumulation: Accumulation = "exact"
+    output_max_spikes_per_step: int = bounded(0, 65535, default=0)
+    max_input_events: int = bounded(1, 65535, default=1)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -136,13 +168,16 @@ class NeuronSpec:
                     f"= {getattr(self, name)} is wider than state_bits = {self.state_bits}; "
                     f"use at most {self.state_bits} or widen state_bits",
                 )
-        if self.max_spikes_per_step > 1 and self.reset != "subtract":
-            raise FieldError(
-                "NeuronSpec",
-                "max_spikes_per_step",
-                f'= {self.max_spikes_per_step} needs reset = "subtract"; '
-                'set reset = "subtract" or max_spikes_per_step = 1',
-            )
+        for name in ("max_spikes_per_step", "output_max_spikes_per_step"):
+            if getattr(self, name) > 1 and self.reset != "subtract":
+                raise FieldError("NeuronSpec", name, f'= {getattr(self, name)} needs reset = "subtract"; set reset = "subtract" or {name} = 1')
+        if self.current_required and not self.synaptic_current:
+            raise FieldError("NeuronSpec", "current_required", "= true needs synaptic_current = true; set both or neither")
+        if self.accumulation == "saturate_per_event":
+            needs = {"synaptic_delay": 1, "current_required": True, "bias_target": "membrane"}
+            wrong = [f"{k} = {toml_repr(v)}" for k, v in needs.items() if getattr(self, k) != v]
+            if wrong:
+                raise FieldError("NeuronSpec", "accumulation", f'= "saturate_per_event" orders contributions by step and source, so it needs {", ".join(wrong)}')
 
     @property
     def state_min(self) -> int:
@@ -178,16 +213,21 @@ class NeuronSpec:
         """2**decay_bits: the multiplicative numerator that means no leak."""
         return 1 << self.decay_bits
 
+    def spike_cap(self, drives_output: bool) -> int:
+        """Most spikes a neuron emits per step: output_max_spikes_per_step (when set) for a
+        population that drives a network output, else max_spikes_per_step."""
+        return self.output_max_spikes_per_step if drives_output and self.output_max_spikes_per_step else self.max_spikes_per_step
+
     @property
     def spike_dtype(self) -> str:
         """The numpy dtype that holds a step's spike counts: uint8 up to 255 spikes, else int64."""
-        return "uint8" if self.max_spikes_per_step < 256 else "int64"
+        return "uint8" if max(self.max_spikes_per_step, self.output_max_spikes_per_step) < 256 else "int64"
 
     def decay_max(self) -> int:
         """Largest valid `NeuronParams.decay` for this spec's decay form (0 for "none")."""
         return {
             "multiplicative": self.decay_one,
-            "shift": self.state_bits,
+            "shift": min(self.state_bits, (1 << self.decay_bits) - 1),
             "linear": self.state_max,
             "none": 0,
         }[self.decay]
@@ -198,13 +238,13 @@ class NeuronSpec:
         return math.floor(alpha * self.decay_one + 0.5)
 
     def decay_shift(self, alpha: float) -> int:
-        """n = floor(log2(1/(1-alpha)) + 1/2), capped at state_bits, for 0 <= alpha < 1.
+        """n = floor(log2(1/(1-alpha)) + 1/2), capped at :meth:`decay_max`, for 0 <= alpha < 1.
 
         The shift whose multiplicative equivalent 1 - 2**-n is nearest to alpha on a log
         scale of (1 - alpha). alpha = 1 cannot be represented: the shift form always leaks.
         """
         _check_alpha(alpha, upper_open=True)
-        return min(self.state_bits, math.floor(math.log2(1.0 / (1.0 - alpha)) + 0.5))
+        return min(self.decay_max(), math.floor(math.log2(1.0 / (1.0 - alpha)) + 0.5))
 
     def alpha_of(self, decay: int) -> float:
         """The alpha a decay constant stands for (multiplicative: d/2**D; shift: 1 - 2**-n; none: 1)."""

@@ -21,6 +21,7 @@ import torch.nn.functional as F
 
 from snnmap.compilers.qgraph import Projection, QGraph, SpikingGraph
 from snnmap.encoding import check_inputs, quantize_input
+from snnmap.errors import SnnmapError
 from snnmap.hw_models.neuron import NeuronSpec
 
 
@@ -49,16 +50,23 @@ class FloatRun:
     readout: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
 
+def _delayed(x: torch.Tensor) -> torch.Tensor:
+    """``x [T, ...]`` one step later: step t holds step t-1, step 0 zeros."""
+    return torch.cat([torch.zeros_like(x[:1]), x[:-1]])
+
+
 def _layer_current(network: SpikingGraph | QGraph, name: str, values: Mapping[str, torch.Tensor], contribution) -> torch.Tensor:
-    """Same-step input current ``[T, B, *shape]`` of population ``name`` for every step at
-    once (zero synaptic delay and a feed-forward order make layer-major evaluation exact)."""
+    """Input current ``[T, B, *shape]`` of population ``name`` from its sources evaluated
+    before it, for every step at once (a delayed projection reads its source one step late);
+    its recurrent projections onto itself are left to :func:`_recurrent`."""
     shape = network.populations[name].shape
     steps, batch = next(iter(values.values())).shape[:2]
     total = None
     for p in network.into(name):
-        if p.delay:
+        if p.src == name:
             continue
-        part = contribution(p, values[p.src].reshape(steps * batch, *network.source_shape(p.src)), shape)
+        source = _delayed(values[p.src]) if p.delay else values[p.src]
+        part = contribution(p, source.reshape(steps * batch, *network.source_shape(p.src)), shape)
         total = part if total is None else total + part
     return total.reshape(steps, batch, *shape)
 
@@ -67,10 +75,16 @@ def _recurrent(network: SpikingGraph | QGraph, name: str, contribution):
     """``previous spikes [B, *shape] -> their current into the next step`` for a population's
     recurrent projections onto itself, or None without any."""
     shape = network.populations[name].shape
-    loops = [p for p in network.into(name) if p.delay]
+    loops = [p for p in network.into(name) if p.src == name]
     if not loops:
         return None
     return lambda spikes: sum(contribution(p, spikes, shape) for p in loops)
+
+
+def _has_feedback(network: SpikingGraph | QGraph) -> bool:
+    """Whether a projection reads a population that is evaluated after its destination."""
+    order = {name: i for i, name in enumerate(network.populations)}
+    return any(p.src in order and order[p.src] > order[p.dst] for p in network.projections)
 
 
 def _evaluate(network: SpikingGraph | QGraph, values: dict[str, torch.Tensor], contribution, neurons) -> None:
@@ -82,7 +96,7 @@ def _evaluate(network: SpikingGraph | QGraph, values: dict[str, torch.Tensor], c
     projection per step on its source's spikes of this step (delay 0) or the last (delay 1).
     """
     steps, batch = next(iter(values.values())).shape[:2]
-    if not any(p.delay and p.src != p.dst for p in network.projections):
+    if not _has_feedback(network):
         for name, pop in network.populations.items():
             update, recurrent = neurons(name, pop), _recurrent(network, name, contribution)
             current = _layer_current(network, name, values, contribution)
@@ -98,14 +112,14 @@ def _evaluate(network: SpikingGraph | QGraph, values: dict[str, torch.Tensor], c
         for name, pop in network.populations.items():
             parts = [contribution(p, values[p.src][t - p.delay].reshape(batch, *network.source_shape(p.src)), pop.shape)
                      for p in network.into(name) if t >= p.delay]
-            values[name][t] = updates[name](sum(parts[1:], parts[0]))
+            values[name][t] = updates[name](sum(parts) if parts else torch.zeros(batch, *pop.shape, dtype=torch.float64))
 
 
 def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatRun:
     """Run the lowered float network: ``I = alpha_syn*I + J + bias``, ``V = alpha*V + gain*I``,
     spike ``V >= theta``, reset V to 0. The peak per channel covers V and, for a CUBA layer,
     ``gain*I`` (the current register holds the same units)."""
-    check_inputs(network.inputs, inputs)
+    check_inputs(network.inputs, inputs, max_events=None)
     values = {k: torch.as_tensor(np.asarray(v, np.float64)) for k, v in inputs.items()}
     peak, readout = {}, {}
 
@@ -135,12 +149,11 @@ def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatR
                     {n: torch.stack(r).numpy() for n, r in readout.items()})
 
 
-def integer_step(spec: NeuronSpec, decay: int, threshold: torch.Tensor, v: torch.Tensor, current: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """One timestep of the NeuronSpec update on int64 tensors; ``current`` already holds the bias.
-
-    Returns the new membrane and the spike counts.
-    """
-    v, count, _ = integer_update(spec, decay, threshold, v, current)
+def integer_step(spec: NeuronSpec, decay: int, threshold: torch.Tensor, v: torch.Tensor, current: torch.Tensor,
+                 bias: torch.Tensor | int = 0, cap: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """One timestep of the NeuronSpec update on int64 tensors; ``current`` holds an input bias,
+    ``bias`` is the membrane bias (bias_target = "membrane"). Returns the membrane and the spike counts."""
+    v, count, _ = integer_update(spec, decay, threshold, v, current, bias, cap)
     return v, count
 
 
@@ -158,28 +171,48 @@ def integer_leak(spec: NeuronSpec, decay: int, x: torch.Tensor) -> torch.Tensor:
     return x
 
 
+def _integer_wrap(spec: NeuronSpec, u: torch.Tensor) -> torch.Tensor:
+    return torch.remainder(u - spec.state_min, 2**spec.state_bits) + spec.state_min
+
+
 def integer_bound(spec: NeuronSpec, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Step 3's saturation or wrap; also returns where ``u`` left the state range."""
     outside = (u > spec.state_max) | (u < spec.state_min)
     if spec.overflow == "saturate":
         return torch.clamp(u, spec.state_min, spec.state_max), outside
-    return torch.remainder(u - spec.state_min, 2**spec.state_bits) + spec.state_min, outside
+    return _integer_wrap(spec, u), outside
 
 
 def integer_current(spec: NeuronSpec, current_decay: int, i: torch.Tensor, current: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Step 1b, the CUBA synaptic current: ``bound(leak(i) + J)`` and where it left the range."""
+    """Step 1b, the CUBA synaptic current, ``bound(leak(i) + J)`` or ``leak(bound(i + J))``, and where it left the range."""
+    if spec.current_update == "add_then_leak":
+        added, outside = integer_bound(spec, i + current)
+        return integer_leak(spec, current_decay, added), outside
     return integer_bound(spec, integer_leak(spec, current_decay, i) + current)
 
 
-def integer_update(spec: NeuronSpec, decay: int, threshold: torch.Tensor, v: torch.Tensor, current: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """:func:`integer_step` that also returns where ``v' + J`` left the state range (saturated or wrapped)."""
-    u, outside = integer_bound(spec, integer_leak(spec, decay, v) + current)
+def integer_membrane(spec: NeuronSpec, decay: int, v: torch.Tensor, current: torch.Tensor, bias: torch.Tensor | int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Steps 2 and 3: the integrated membrane, and where a sum left the state range."""
+    leaked = integer_leak(spec, decay, v)
+    if spec.membrane_saturation == "once":
+        return integer_bound(spec, leaked + current + bias)
+    step, first = integer_bound(spec, _integer_wrap(spec, leaked - v) + current)
+    step, second = integer_bound(spec, step + bias)
+    v, third = integer_bound(spec, v + step)
+    return v, first | second | third
+
+
+def integer_update(spec: NeuronSpec, decay: int, threshold: torch.Tensor, v: torch.Tensor, current: torch.Tensor,
+                   bias: torch.Tensor | int = 0, cap: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`integer_step` that also returns where a sum of step 3 left the state range (saturated or wrapped)."""
+    cap = spec.max_spikes_per_step if cap is None else cap
+    u, outside = integer_membrane(spec, decay, v, current, bias)
     strict = spec.threshold_compare == ">"
     fires = u > threshold if strict else u >= threshold
-    if spec.max_spikes_per_step == 1:
+    if cap == 1:
         count = fires.to(torch.int64)
     else:
-        count = torch.where(fires, torch.clamp(torch.div(u - int(strict), threshold, rounding_mode="floor"), max=spec.max_spikes_per_step), 0)
+        count = torch.where(fires, torch.clamp(torch.div(u - int(strict), threshold, rounding_mode="floor"), max=cap), 0)
     if spec.reset == "zero":
         return torch.where(count > 0, torch.zeros_like(u), u), count, outside
     return u - count * threshold, count, outside
@@ -204,32 +237,88 @@ def projection_current(p: Projection, x: torch.Tensor, dst_shape: tuple[int, ...
 
 
 def run_reference(network: QGraph, inputs: Mapping[str, np.ndarray]) -> IntegerRun:
-    """Run the QGraph bit-exactly per its NeuronSpec from zero membranes, layer by layer."""
-    check_inputs(network.inputs, inputs)
+    """Run the QGraph bit-exactly per its NeuronSpec from zero membranes, layer by layer
+    (step by step under per-event saturation, see :func:`_evaluate_per_event`)."""
+    check_inputs(network.inputs, inputs, network.spec.max_input_events)
     spec = network.spec
-    values = {k: torch.from_numpy(quantize_input(network.inputs[k], v).astype(np.float64)) for k, v in inputs.items()}
+    per_event = spec.accumulation == "saturate_per_event"
+    values = {k: torch.from_numpy(quantize_input(network.inputs[k], v, spec.max_input_events).astype(np.float64)) for k, v in inputs.items()}
     membrane, saturated, readout, currents = {}, {}, {}, {}
+    outputs = set(network.outputs.values())
 
     def neurons(name, pop):
         threshold, bias = torch.from_numpy(pop.threshold), torch.from_numpy(pop.bias)
+        input_bias, membrane_bias = (bias, 0) if spec.bias_target == "input" else (0, bias)
+        cap = spec.spike_cap(name in outputs)
         saturated[name] = 0
 
         def update(drive):
-            drive = drive + bias
+            drive = drive + input_bias
             v = membrane.get(name, torch.zeros_like(drive))
-            if pop.current_decay is not None:
+            if pop.current_decay is not None and not per_event:  # per-event currents are built by _evaluate_per_event
                 drive, clipped = integer_current(spec, pop.current_decay, currents.get(name, torch.zeros_like(drive)), drive)
                 currents[name], saturated[name] = drive, saturated[name] + int(clipped.sum())
             if pop.kind == "readout":  # NeuronSpec: a readout skips fire and reset
-                v, outside = integer_bound(spec, integer_leak(spec, pop.decay, v) + drive)
+                v, outside = integer_membrane(spec, pop.decay, v, drive, membrane_bias)
                 counts = torch.zeros_like(v)
                 readout.setdefault(name, []).append(v)
             else:
-                v, counts, outside = integer_update(spec, pop.decay, threshold, v, drive)
+                v, counts, outside = integer_update(spec, pop.decay, threshold, v, drive, membrane_bias, cap)
             membrane[name], saturated[name] = v, saturated[name] + int(outside.sum())
             return counts.to(torch.float64)
         return update
 
-    _evaluate(network, values, projection_current, neurons)
+    if per_event:
+        _evaluate_per_event(network, values, neurons, currents, saturated)
+    else:
+        _evaluate(network, values, projection_current, neurons)
     return IntegerRun({n: values[n].numpy().astype(spec.spike_dtype) for n in network.populations}, {n: m.numpy() for n, m in membrane.items()},
                       saturated, {n: torch.stack(r).numpy() for n, r in readout.items()}, {n: c.numpy() for n, c in currents.items()})
+
+
+def _source_columns(network: QGraph, name: str) -> tuple[list[tuple[str, int]], torch.Tensor]:
+    """Every source neuron feeding population ``name`` in the NeuronSpec's per-event order
+    (network inputs by port and channel, then populations by order and flat index) and its
+    weights into each neuron, ``[K, size]`` int64 with the projection's exponent applied
+    (summed when two projections share a source neuron)."""
+    ranks = {src: i for i, src in enumerate([*network.inputs, *network.populations])}
+    size = network.populations[name].size
+    columns: dict[tuple[str, int], torch.Tensor] = {}
+    for p in network.into(name):
+        if p.op != "linear":
+            raise SnnmapError(f"projection {p.name!r}: per-event saturation is defined for Linear projections only")
+        flat = np.arange(p.weight.shape[1]) if p.src_index is None else p.src_index
+        weight = torch.from_numpy(p.weight.astype(np.int64)) * 2**p.shift
+        for k, j in enumerate(flat.tolist()):
+            key = (p.src, j)
+            columns[key] = columns.get(key, torch.zeros(size, dtype=torch.int64)) + weight[:, k]
+    keys = sorted(columns, key=lambda key: (ranks[key[0]], key[1]))
+    return keys, torch.stack([columns[k] for k in keys]) if keys else torch.zeros(0, size, dtype=torch.int64)
+
+
+def _evaluate_per_event(network: QGraph, values: dict[str, torch.Tensor], neurons, currents: dict, saturated: dict) -> None:
+    """Step-major evaluation for accumulation = "saturate_per_event": each population's
+    current register takes its sources' contributions one source neuron at a time in the
+    spec's order, bounded after each, then ``neurons``' update runs on the finished current.
+    Inputs count in the step they arrive, population spikes (all delayed) in the next."""
+    spec = network.spec
+    steps, batch = next(iter(values.values())).shape[:2]
+    updates = {name: neurons(name, pop) for name, pop in network.populations.items()}
+    sources = {name: _source_columns(network, name) for name in network.populations}
+    for name, pop in network.populations.items():
+        values[name] = torch.zeros(steps, batch, *pop.shape, dtype=torch.float64)
+    for t in range(steps):
+        for name, pop in network.populations.items():
+            keys, weights = sources[name]
+            i = currents.get(name, torch.zeros(batch, pop.size, dtype=torch.int64))
+            x = i if spec.current_update == "add_then_leak" else integer_leak(spec, pop.current_decay, i)
+            for (src, j), weight in zip(keys, weights):
+                step = t if src in network.inputs else t - 1
+                if step < 0:
+                    continue
+                count = values[src][step].reshape(batch, -1)[:, j].to(torch.int64)
+                if count.any():
+                    x, outside = integer_bound(spec, x + count[:, None] * weight[None, :])
+                    saturated[name] += int(outside.sum())
+            currents[name] = integer_leak(spec, pop.current_decay, x) if spec.current_update == "add_then_leak" else x
+            values[name][t] = updates[name](currents[name].reshape(batch, *pop.shape))

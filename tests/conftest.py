@@ -21,6 +21,23 @@ def examples(ci: int) -> int:
     return int(os.environ.get("HYPOTHESIS_DEEP_EXAMPLES", 1000)) if PROFILE == "deep" else ci
 
 
+def assert_bit_exact(program, qgraph, inputs):
+    """The event simulator and the integer reference agree on every spike, membrane, readout and current."""
+    from snnmap.reference import run_reference
+    from snnmap.sim import simulate
+
+    trace, ref = simulate(program, inputs), run_reference(qgraph, inputs)
+    for name in ref.spikes:
+        np.testing.assert_array_equal(trace.spikes[name], ref.spikes[name], err_msg=f"spikes of {name}")
+        np.testing.assert_array_equal(trace.membrane[name], ref.membrane[name], err_msg=f"membrane of {name}")
+    assert set(trace.readout) == set(ref.readout) and set(trace.current) == set(ref.current)
+    for name in ref.readout:
+        np.testing.assert_array_equal(trace.readout[name], ref.readout[name], err_msg=f"readout of {name}")
+    for name in ref.current:
+        np.testing.assert_array_equal(trace.current[name], ref.current[name], err_msg=f"synaptic current of {name}")
+    return trace, ref
+
+
 def lidar_like(frames: int, batch: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     """LIDAR spike images and kinematics from the generator in snnmap.data."""
     from snnmap.data import sample_inputs

@@ -44,9 +44,19 @@ def oracle_bound(spec: NeuronSpec, u: int) -> int:
     return max(lo, min(hi, u)) if spec.overflow == "saturate" else (u - lo) % 2**spec.state_bits + lo
 
 
+def oracle_wrap(spec: NeuronSpec, u: int) -> int:
+    return (u - spec.state_min) % 2**spec.state_bits + spec.state_min
+
+
 def oracle_neuron(spec: NeuronSpec, p: NeuronParams, v: int, syn: int) -> tuple[int, int]:
     """One neuron, one step, in exact Python integers, following the docstring step by step."""
-    v = oracle_bound(spec, oracle_leak(spec, p.decay, v) + syn + p.bias)
+    leaked = oracle_leak(spec, p.decay, v)
+    drive, bias = (syn + p.bias, 0) if spec.bias_target == "input" else (syn, p.bias)
+    if spec.membrane_saturation == "once":
+        v = oracle_bound(spec, leaked + drive + bias)
+    else:
+        d = oracle_bound(spec, oracle_bound(spec, oracle_wrap(spec, leaked - v) + drive) + bias)
+        v = oracle_bound(spec, v + d)
     fires = (lambda x: x >= p.threshold) if spec.threshold_compare == ">=" else (lambda x: x > p.threshold)
     k = 0
     while k < spec.max_spikes_per_step and fires(v - k * p.threshold):
@@ -58,6 +68,8 @@ def oracle_neuron(spec: NeuronSpec, p: NeuronParams, v: int, syn: int) -> tuple[
 
 def oracle_current(spec: NeuronSpec, decay: int, i: np.ndarray, J: np.ndarray) -> list[int]:
     """Step 1b: the CUBA current, leaked and bounded like the membrane."""
+    if spec.current_update == "add_then_leak":
+        return [oracle_leak(spec, decay, oracle_bound(spec, int(a) + int(b))) for a, b in zip(i, J)]
     return [oracle_bound(spec, oracle_leak(spec, decay, int(a)) + int(b)) for a, b in zip(i, J)]
 
 
@@ -97,6 +109,8 @@ def test_vectors_cover_the_brief() -> None:
     assert any(s.decay == "multiplicative" and p.decay == 0 for s, p in params)
     assert any(s.decay == "multiplicative" and p.decay == s.decay_one for s, p in params)
     assert any(s.max_spikes_per_step > 1 for s in specs)
+    assert {s.bias_target for s in specs} == {"input", "membrane"}
+    assert {s.membrane_saturation for s in specs} == {"once", "per_term"}
 
 
 def test_base_is_generic_core() -> None:

@@ -20,7 +20,7 @@ from snnmap.ir.graph import Edge, Graph
 from snnmap.reference import integer_current, integer_step, run_reference
 from snnmap.sim import simulate
 from snnmap.sim.neuron import current_step, neuron_step
-from conftest import examples
+from conftest import assert_bit_exact, examples
 
 SPEC_VARIANTS = [
     {},
@@ -34,6 +34,11 @@ SPEC_VARIANTS = [
     {"per_channel_weight_scales": False},
     {"weight_exponent": "population"},
     {"weight_exponent": "population", "weight_bits": 4},
+    {"synaptic_delay": 1},
+    {"synaptic_delay": 1, "reset": "subtract", "max_spikes_per_step": 3, "output_max_spikes_per_step": 1, "max_input_events": 3},
+    {"bias_target": "membrane", "current_update": "add_then_leak"},
+    {"membrane_saturation": "per_term", "bias_target": "membrane", "state_bits": 12, "threshold_bits": 12, "bias_bits": 12},
+    {"current_required": True, "decay": "shift", "rounding": "floor"},
 ]
 
 
@@ -43,19 +48,6 @@ def tiny_target(neurons_per_core: int, synapse_bits: int, **neuron):
     chip = dataclasses.replace(base.chip, cores_per_chip=4, cores_per_tile=2, mesh_rows=1, mesh_cols=2, max_chips=256)
     core = dataclasses.replace(base.core, neurons_per_core=neurons_per_core, synapse_memory_bits=synapse_bits)
     return dataclasses.replace(base, chip=chip, core=core, neuron=dataclasses.replace(base.neuron, **neuron))
-
-
-def assert_bit_exact(program, qgraph, inputs):
-    trace, ref = simulate(program, inputs), run_reference(qgraph, inputs)
-    for name in ref.spikes:
-        np.testing.assert_array_equal(trace.spikes[name], ref.spikes[name], err_msg=f"spikes of {name}")
-        np.testing.assert_array_equal(trace.membrane[name], ref.membrane[name], err_msg=f"membrane of {name}")
-    assert set(trace.readout) == set(ref.readout) and set(trace.current) == set(ref.current)
-    for name in ref.readout:
-        np.testing.assert_array_equal(trace.readout[name], ref.readout[name], err_msg=f"readout of {name}")
-    for name in ref.current:
-        np.testing.assert_array_equal(trace.current[name], ref.current[name], err_msg=f"synaptic current of {name}")
-    return trace, ref
 
 
 def _lif(draw, shape):
@@ -156,8 +148,9 @@ def test_random_networks_split_across_cores_and_chips_are_bit_exact(case, neuron
         assert reason is not None, exc
         event(f"refused: {reason}")  # counted by --hypothesis-show-statistics
         return
-    fresh = {k: (rng.random(v.shape) < 0.5).astype(np.float32) if k == "image" else rng.standard_normal(v.shape).astype(np.float32) * 3
-             for k, v in calibration.items()}
+    events = target.neuron.max_input_events  # above 1, spike inputs carry event counts; counts above the limit are clipped
+    fresh = {k: (rng.integers(0, events + 2, v.shape) if events > 1 else rng.random(v.shape) < 0.5).astype(np.float32) if k == "image"
+             else rng.standard_normal(v.shape).astype(np.float32) * 3 for k, v in calibration.items()}
     assert_bit_exact(compiled.program, compiled.qgraph, fresh)
     event("compiled and bit-exact")
     if neurons == 3 and compiled.program.neurons > 12:  # at most 3 neurons per core, 4 cores per chip
@@ -166,14 +159,16 @@ def test_random_networks_split_across_cores_and_chips_are_bit_exact(case, neuron
 
 def _as_numpy(step):
     def adapted(spec, params, v, current):
-        out = step(spec, params.decay, np.full(np.shape(v), params.threshold, np.int64), np.asarray(v, np.int64), np.asarray(current, np.int64) + params.bias)
+        input_bias, membrane_bias = (params.bias, 0) if spec.bias_target == "input" else (0, params.bias)
+        out = step(spec, params.decay, np.full(np.shape(v), params.threshold, np.int64), np.asarray(v, np.int64),
+                   np.asarray(current, np.int64) + input_bias, membrane_bias)
         return tuple(np.asarray(x) for x in out)
     return adapted
 
 
 def test_both_implementations_pass_the_conformance_vectors():
-    def reference_step(spec, decay, threshold, v, current):
-        return integer_step(spec, decay, torch.from_numpy(threshold), torch.from_numpy(v), torch.from_numpy(current))
+    def reference_step(spec, decay, threshold, v, current, bias):
+        return integer_step(spec, decay, torch.from_numpy(threshold), torch.from_numpy(v), torch.from_numpy(current), bias)
 
     assert check_conformance(_as_numpy(reference_step)) == []
     assert check_conformance(_as_numpy(neuron_step)) == []

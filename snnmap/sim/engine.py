@@ -3,8 +3,9 @@
 A timestep runs in *waves*: wave 0 delivers the input spikes; wave k+1 updates the k-th
 population on its cores, then routes the spikes it emits and delivers them through the
 CSR synapse tables of the destination cores (synaptic delay 0: later populations see
-them in the same step). A population reads and clears its accumulated input before it
-fires, so its spikes onto itself (recurrent synapses) wait for the next step. Dense (real-valued) inputs are matrix products charged as MACs
+them in the same step; delay 1: they accumulate for the next step). A population reads
+and clears its accumulated input before it fires, so its spikes onto itself (recurrent
+synapses) wait for the next step. Dense (real-valued) inputs are matrix products charged as MACs
 on the cores of their target neurons. Every operation is counted per core and step; a
 core's busy time in a wave is ``SOPs*t_sop + updates*t_update + packets*t_packet`` plus
 ``MACs*t_sop``, a wave lasts as long as its busiest core plus its longest route
@@ -12,7 +13,9 @@ core's busy time in a wave is ``SOPs*t_sop + updates*t_update + packets*t_packet
 mesh barrier. Input spikes enter the mesh at tile (0, 0) of chip 0.
 
 Everything is vectorised over events with numpy (``np.repeat`` to expand CSR rows,
-``np.bincount`` to accumulate); there is no Python loop per event, neuron or core.
+``np.bincount`` to accumulate); there is no Python loop per event, neuron or core, except
+under per-event saturation (``accumulation = "saturate_per_event"``), whose result depends
+on the order of the events: there each spiking source's row is added in turn.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import numpy as np
 
 from snnmap.compilers.program import Program
 from snnmap.encoding import check_inputs, quantize_input
-from snnmap.sim.neuron import current_step, neuron_step
+from snnmap.sim.neuron import bound, current_finish, current_start, current_step, membrane_step, neuron_step
 
 COUNTERS = ("sops", "sops_nonzero", "updates_active", "updates_inactive", "packets", "hops_ew", "hops_ns", "macs", "cycles")
 
@@ -56,6 +59,14 @@ class _Machine:
         self.p, self.batch = program, batch
         self.acc = np.zeros(batch * program.neurons)  # synaptic input per neuron, kept across steps for recurrent synapses
         t = program.target
+        spec = t.neuron
+        # synaptic delay 1: population spikes accumulate for the next step; per-event saturation replays them in order
+        self.acc_next = np.zeros_like(self.acc) if spec.synaptic_delay else self.acc
+        self.per_event = spec.accumulation == "saturate_per_event"
+        self.events_now: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (sample, source, count) due this step
+        self.events_next: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # ... due in the next step
+        outputs = set(program.outputs.values())
+        self.caps = {pop.name: spec.spike_cap(pop.name in outputs) for pop in program.populations}
         self.cores = program.cores
         self.weight = np.ldexp(program.synapse_weight.astype(np.float64), program.synapse_shift)  # what each synapse delivers: w * 2**e
         # per route entry: the sending core (host for inputs), hops, and the per-hop latency
@@ -96,11 +107,15 @@ class _Machine:
         def deliver(wave: int, batch_index: np.ndarray, source: np.ndarray, count: np.ndarray) -> None:
             if source.size == 0:
                 return
-            single = bool(np.all(count == 1))
-            synapse, lengths = _expand(p.synapse_indptr, source)
-            weights = self.weight[synapse] if single else self.weight[synapse] * np.repeat(count, lengths)
-            targets = p.synapse_target[synapse] if B == 1 else p.synapse_target[synapse] + np.repeat(batch_index * N, lengths)
-            np.add(acc, np.bincount(targets, weights=weights, minlength=B * N), out=acc)
+            into = acc if wave == 0 else self.acc_next  # inputs arrive in their own step, population spikes after the delay
+            if self.per_event:
+                (self.events_now if wave == 0 else self.events_next).append((batch_index, source, count))
+            else:
+                single = bool(np.all(count == 1))
+                synapse, lengths = _expand(p.synapse_indptr, source)
+                weights = self.weight[synapse] if single else self.weight[synapse] * np.repeat(count, lengths)
+                targets = p.synapse_target[synapse] if B == 1 else p.synapse_target[synapse] + np.repeat(batch_index * N, lengths)
+                np.add(into, np.bincount(targets, weights=weights, minlength=B * N), out=into)
             route, lengths = _expand(p.route_indptr, source)
             b, c, k = np.repeat(batch_index, lengths), p.route_core[route], np.repeat(count, lengths)
             slot = b * cores + c
@@ -123,8 +138,9 @@ class _Machine:
                 np.maximum.at(route_ns[wave], b, self.route_ns[route])
 
         for name, spikes in spike_inputs.items():
-            b, local = np.nonzero(spikes.reshape(B, -1))
-            deliver(0, b, local + p.input_offsets[name], np.ones(b.size, np.int64))
+            counts = spikes.reshape(B, -1)
+            b, local = np.nonzero(counts)
+            deliver(0, b, local + p.input_offsets[name], counts[b, local])
         dense_current = np.zeros((B, N), np.int64)
         for d, macs in zip(p.dense, self.dense_macs):
             x = dense_inputs[d.input].reshape(B, -1)
@@ -136,20 +152,25 @@ class _Machine:
             counters["macs"] += macs
             work[0] += macs * self.ns["sop"]
         acc_view = acc.reshape(B, N)
+        spec = p.target.neuron
         for wave, pop in enumerate(p.populations, start=1):
             lo, hi = pop.offset, pop.offset + pop.size
             synaptic = np.rint(acc_view[:, lo:hi]).astype(np.int64)
             acc_view[:, lo:hi] = 0  # a population's spikes onto itself (recurrent) now accumulate for the next step
-            current = synaptic + dense_current[:, lo:hi] + p.bias[lo:hi]
-            if pop.current_decay is not None:
-                current = state[pop.name, "current"] = current_step(p.target.neuron, pop.current_decay, state[pop.name, "current"], current)
+            bias = p.bias[lo:hi]
+            input_bias, membrane_bias = (bias, 0) if spec.bias_target == "input" else (0, bias)
+            current = synaptic + dense_current[:, lo:hi] + input_bias
+            if self.per_event:
+                current = state[pop.name, "current"] = self._replay_events(pop, state[pop.name, "current"])
+            elif pop.current_decay is not None:
+                current = state[pop.name, "current"] = current_step(spec, pop.current_decay, state[pop.name, "current"], current)
             v_before = state[pop.name]
             if pop.kind == "readout":  # no fire, no reset: the membrane is the output
-                v = current_step(p.target.neuron, pop.decay, v_before, current)
+                v = membrane_step(spec, pop.decay, v_before, current, membrane_bias)
                 spikes = np.zeros_like(v)
                 out.readout[pop.name][t] = v.reshape(B, *pop.shape)
             else:
-                v, spikes = neuron_step(p.target.neuron, pop.decay, p.threshold[lo:hi], v_before, current)
+                v, spikes = neuron_step(spec, pop.decay, p.threshold[lo:hi], v_before, current, membrane_bias, self.caps[pop.name])
             state[pop.name] = v
             out.spikes[pop.name][t] = spikes.reshape(B, *pop.shape)
             active = (current != 0) | (v_before != 0)
@@ -162,6 +183,9 @@ class _Machine:
             deliver(wave, b, local + lo, spikes[b, local])
         if used:
             self.route_use += np.bincount(np.concatenate(used), minlength=self.route_use.size)
+        if self.acc_next is not acc:  # the delayed spikes become the next step's input
+            self.acc, self.acc_next = self.acc_next, acc
+        self.events_now, self.events_next = self.events_next, []
         counters["cycles"] = p.target.timing.cycles(1.0) * (work.sum(axis=0))
         for name in COUNTERS:
             out.counters[name][t] = counters[name]
@@ -169,11 +193,34 @@ class _Machine:
         out.latency_cycles[t] = p.target.timing.cycles(1.0) * latency_ns
 
 
+    def _replay_events(self, pop, i: np.ndarray) -> np.ndarray:
+        """A population's current register under per-event saturation: this step's input
+        events, then last step's population spikes, one source neuron at a time in the
+        spec's order (inputs, whose source ids follow the neurons', first), bounded after each."""
+        p, spec, lo, hi = self.p, self.p.target.neuron, pop.offset, pop.offset + pop.size
+        x = current_start(spec, pop.current_decay, i)
+        if self.events_now:  # the last step's population spikes, then this step's inputs (wave 0)
+            b, source, count = (np.concatenate(parts) for parts in zip(*self.events_now))
+            order = np.lexsort((b, source, source < p.neurons))  # inputs (ids >= neurons) first, then by source id
+            for sample, src, c in zip(b[order], source[order], count[order]):
+                row = slice(p.synapse_indptr[src], p.synapse_indptr[src + 1])
+                targets = p.synapse_target[row]
+                mine = (targets >= lo) & (targets < hi)
+                if not mine.any():
+                    continue
+                delta = np.zeros(pop.size, np.int64)
+                np.add.at(delta, targets[mine] - lo, np.rint(self.weight[row][mine]).astype(np.int64) * int(c))
+                touched = np.unique(targets[mine] - lo)
+                x[sample, touched] = bound(spec, x[sample, touched] + delta[touched])
+        return current_finish(spec, pop.current_decay, x)
+
+
 def simulate(program: Program, inputs: Mapping[str, np.ndarray]) -> Trace:
     """Run ``program`` from zero state on ``inputs`` ``{name: [T, B, *shape]}`` (dense inputs real-valued)."""
     ports = {port.name: port for port in program.inputs}
-    steps, batch = check_inputs(ports, inputs)
-    quantized = {name: quantize_input(port, np.asarray(inputs[name])) for name, port in ports.items()}
+    max_events = program.target.neuron.max_input_events
+    steps, batch = check_inputs(ports, inputs, max_events)
+    quantized = {name: quantize_input(port, np.asarray(inputs[name]), max_events) for name, port in ports.items()}
     machine = _Machine(program, batch)
     out = Trace(
         spikes={pop.name: np.zeros((steps, batch, *pop.shape), program.target.neuron.spike_dtype) for pop in program.populations},

@@ -29,30 +29,57 @@ def _leak(spec: NeuronSpec, decay: int, x: np.ndarray) -> np.ndarray:
     return x
 
 
-def _bound(spec: NeuronSpec, u: np.ndarray) -> np.ndarray:
-    """Step 3's saturation or wrap into the state range."""
-    if spec.overflow == "saturate":
-        return np.clip(u, spec.state_min, spec.state_max)
+def _wrap(spec: NeuronSpec, u: np.ndarray) -> np.ndarray:
     return ((u - spec.state_min) & ((1 << spec.state_bits) - 1)) + spec.state_min
 
 
+def bound(spec: NeuronSpec, u: np.ndarray) -> np.ndarray:
+    """Step 3's saturation or wrap into the state range."""
+    if spec.overflow == "saturate":
+        return np.clip(u, spec.state_min, spec.state_max)
+    return _wrap(spec, u)
+
+
+def current_start(spec: NeuronSpec, current_decay: int, i: np.ndarray) -> np.ndarray:
+    """Step 1b before the input arrives: the leaked current, or the current itself when the input is added first."""
+    return i if spec.current_update == "add_then_leak" else _leak(spec, current_decay, i)
+
+
+def current_finish(spec: NeuronSpec, current_decay: int, x: np.ndarray) -> np.ndarray:
+    """Step 1b after the input was added to :func:`current_start`: leak it now when the input came first."""
+    return _leak(spec, current_decay, x) if spec.current_update == "add_then_leak" else x
+
+
 def current_step(spec: NeuronSpec, current_decay: int, i: np.ndarray, current: np.ndarray) -> np.ndarray:
-    """Step 1b: the CUBA synaptic current ``bound(leak(i) + J)``; int64 arrays."""
-    return _bound(spec, _leak(spec, current_decay, i) + current)
+    """Step 1b with exact accumulation: ``bound(leak(i) + J)`` or ``leak(bound(i + J))``; int64 arrays."""
+    return current_finish(spec, current_decay, bound(spec, current_start(spec, current_decay, i) + current))
 
 
-def neuron_step(spec: NeuronSpec, decay: int, threshold: np.ndarray, v: np.ndarray, current: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Leak, integrate, saturate or wrap, fire, reset; int64 arrays; ``current`` includes the bias."""
-    v = _bound(spec, _leak(spec, decay, v) + current)
+def membrane_step(spec: NeuronSpec, decay: int, v: np.ndarray, current: np.ndarray, bias: np.ndarray | int = 0) -> np.ndarray:
+    """Steps 2 and 3: leak, then integrate the drive ``current`` and the membrane ``bias``."""
+    leaked = _leak(spec, decay, v)
+    if spec.membrane_saturation == "once":
+        return bound(spec, leaked + current + bias)
+    increment = bound(spec, bound(spec, _wrap(spec, leaked - v) + current) + bias)
+    return bound(spec, v + increment)
+
+
+def fire(spec: NeuronSpec, threshold: np.ndarray, v: np.ndarray, cap: int) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 4 and 5: at most ``cap`` spikes, then the reset; returns the membrane and the counts."""
     above = v - threshold
     fired = above > 0 if spec.threshold_compare == ">" else above >= 0
-    if spec.max_spikes_per_step == 1:
+    if cap == 1:
         spikes = fired.astype(np.int64)
     else:
         whole = (v - (spec.threshold_compare == ">")) // threshold
-        spikes = np.where(fired, np.minimum(whole, spec.max_spikes_per_step), 0)
+        spikes = np.where(fired, np.minimum(whole, cap), 0)
     if spec.reset == "zero":
-        v = np.where(spikes > 0, 0, v)
-    else:
-        v = v - spikes * threshold
-    return v, spikes
+        return np.where(spikes > 0, 0, v), spikes
+    return v - spikes * threshold, spikes
+
+
+def neuron_step(spec: NeuronSpec, decay: int, threshold: np.ndarray, v: np.ndarray, current: np.ndarray,
+                bias: np.ndarray | int = 0, cap: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Leak, integrate, saturate or wrap, fire, reset; int64 arrays. ``bias`` is the membrane
+    bias (bias_target = "membrane"); an input bias is already in ``current``."""
+    return fire(spec, threshold, membrane_step(spec, decay, v, current, bias), spec.max_spikes_per_step if cap is None else cap)

@@ -1,0 +1,1 @@
+"""One module per real chip: what its target data cannot say (vendor simulators, configurations)."""

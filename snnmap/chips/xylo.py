@@ -1,0 +1,137 @@
+"""Xylo Audio 2 (SYNS61201): what target data cannot say, its configuration and its vendor simulator.
+
+:func:`xylo_configuration` turns a QGraph quantized for a Xylo-like neuron spec into the
+integer configuration of the chip's one core: input weights ``[inputs, hidden, 2]``,
+recurrent weights ``[hidden, hidden, 2]`` (hidden-to-hidden projections, feed-forward
+between hidden layers included), output weights ``[hidden, outputs]``, one weight shift per
+memory, and per neuron dashes (shift decays), thresholds and biases. Hidden neurons are
+the non-output populations in order, each flattened, as the NeuronSpec orders sources.
+Only synapse 0 of a hidden neuron is used (snnmap's IR has one current per neuron).
+
+:func:`run_xylosim` drives SynSense's XyloSim (pip package ``xylosim``, the ``xylo``
+extra) on that configuration the way Rockpool 3.1's ``XyloSim.from_specification`` does,
+without samna, and returns every step's spikes and final states.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from snnmap.compilers.qgraph import QGraph
+from snnmap.errors import SnnmapError
+
+INSTALL = "pip install 'snnmap[xylo]' (or pip install xylosim==0.1.3; it builds with a C++ compiler)"
+
+
+@dataclass(frozen=True, eq=False)
+class XyloConfiguration:
+    """The integer configuration of one Xylo core (the names of Rockpool's specification)."""
+
+    weights_in: np.ndarray  # int [inputs, hidden, 2]
+    weights_rec: np.ndarray  # int [hidden, hidden, 2]
+    weights_out: np.ndarray  # int [hidden, outputs]
+    shift_in: int
+    shift_rec: int
+    shift_out: int
+    dash_mem: np.ndarray  # [hidden]
+    dash_syn: np.ndarray  # [hidden]
+    threshold: np.ndarray  # [hidden]
+    bias: np.ndarray  # [hidden]
+    dash_mem_out: np.ndarray  # [outputs]
+    dash_syn_out: np.ndarray  # [outputs]
+    threshold_out: np.ndarray  # [outputs]
+    bias_out: np.ndarray  # [outputs]
+    hidden: tuple[tuple[str, int], ...]  # (population, first hidden index) in order
+    output: str
+
+
+@dataclass(frozen=True, eq=False)
+class XyloRecord:
+    """What XyloSim did: spike counts ``[T, hidden]`` and ``[T, outputs]``; membranes and
+    synaptic currents ``[T, hidden]`` / ``[T, outputs]`` at the end of each step."""
+
+    hidden_spikes: np.ndarray
+    output_spikes: np.ndarray
+    hidden_membrane: np.ndarray
+    hidden_current: np.ndarray
+    output_membrane: np.ndarray
+    output_current: np.ndarray
+
+
+def xylo_configuration(qgraph: QGraph) -> XyloConfiguration:
+    """The Xylo configuration of ``qgraph``; a one-line SnnmapError where the network has no Xylo shape."""
+    spikes = [p for p in qgraph.inputs.values() if p.encoding == "spikes"]
+    if len(spikes) != 1 or len(qgraph.inputs) != 1:
+        raise SnnmapError("a Xylo network has exactly one spike input (up to 16 channels); merge the inputs into one")
+    outputs = set(qgraph.outputs.values())
+    if len(outputs) != 1:
+        raise SnnmapError(f"a Xylo network drives one output population; this one drives {sorted(outputs)}")
+    (output,) = outputs
+    hidden, cursor = [], 0
+    for name, pop in qgraph.populations.items():
+        if pop.kind != "lif" or pop.current_decay is None:
+            raise SnnmapError(f"population {name!r} is not a LIF with a synaptic current; Xylo neurons are current-based LIFs")
+        if name != output:
+            hidden.append((name, cursor))
+            cursor += pop.size
+    first = dict(hidden)
+    n_in, n_out = spikes[0].size, qgraph.populations[output].size
+    weights = {"in": np.zeros((n_in, cursor, 2), np.int64), "rec": np.zeros((cursor, cursor, 2), np.int64), "out": np.zeros((cursor, n_out), np.int64)}
+    shifts: dict[str, set[int]] = {"in": set(), "rec": set(), "out": set()}
+    for p in qgraph.projections:
+        if p.op != "linear":
+            raise SnnmapError(f"layer {p.layer!r} is not fully connected; Xylo takes Linear weights only")
+        memory = "in" if p.src in qgraph.inputs else "out" if p.dst == output else "rec"
+        if p.src == output or (memory == "out" and p.src in qgraph.inputs):
+            raise SnnmapError(f"projection {p.name!r} reads {p.src!r}; Xylo's outputs read hidden neurons only and feed nothing")
+        shifts[memory].add(p.shift)
+        columns = np.arange(p.weight.shape[1]) if p.src_index is None else p.src_index
+        pre = columns + (first[p.src] if memory != "in" else 0)
+        if memory == "out":
+            weights["out"][np.ix_(pre, np.arange(n_out))] += p.weight.T.astype(np.int64)
+        else:
+            post = first[p.dst] + np.arange(p.weight.shape[0])
+            weights[memory][np.ix_(pre, post, [0])] += p.weight.T.astype(np.int64)[:, :, None]
+    for memory, values in shifts.items():
+        if len(values) > 1:
+            raise SnnmapError(f"Xylo has one weight shift for its {memory} weights, this network needs {sorted(values)}")
+    flat = lambda name, field: np.broadcast_to(getattr(qgraph.populations[name], field), qgraph.populations[name].shape).ravel()  # noqa: E731
+    per_hidden = lambda field: np.concatenate([flat(n, field) for n, _ in hidden]) if hidden else np.zeros(0, np.int64)  # noqa: E731
+    per_hidden_const = lambda field: np.concatenate([np.full(qgraph.populations[n].size, getattr(qgraph.populations[n], field)) for n, _ in hidden])  # noqa: E731
+    out_pop = qgraph.populations[output]
+    return XyloConfiguration(
+        weights["in"], weights["rec"], weights["out"], *(next(iter(shifts[m]), 0) for m in ("in", "rec", "out")),
+        per_hidden_const("decay"), per_hidden_const("current_decay"), per_hidden("threshold"), per_hidden("bias"),
+        np.full(n_out, out_pop.decay), np.full(n_out, out_pop.current_decay), flat(output, "threshold"), flat(output, "bias"),
+        tuple(hidden), output)
+
+
+def _synapse_lists(xv2, weights: np.ndarray) -> list[list]:
+    """Per pre-synaptic neuron, its non-zero synapses as XyloSynapse(post, synapse, weight), synapse 0 first."""
+    return [[xv2.XyloSynapse(int(post), syn, int(weights[pre, post, syn])) for syn in range(weights.shape[2])
+             for post in np.flatnonzero(weights[pre, :, syn])] for pre in range(weights.shape[0])]
+
+
+def run_xylosim(config: XyloConfiguration, raster: np.ndarray) -> XyloRecord:
+    """Run XyloSim from zero state on input events ``raster [T, inputs]`` (counts; the chip clips at 15)."""
+    try:
+        import xylosim.v2 as xv2
+    except ImportError:
+        raise SnnmapError(f"xylosim is not installed; {INSTALL}") from None
+    hidden, outputs = config.weights_rec.shape[0], config.weights_out.shape[1]
+    synapses = (_synapse_lists(xv2, config.weights_in), _synapse_lists(xv2, config.weights_rec), _synapse_lists(xv2, config.weights_out[:, :, None]))
+    ints = lambda a: [int(x) for x in a]  # noqa: E731
+    layer = xv2.XyloLayer(
+        synapses_in=synapses[0], synapses_rec=synapses[1], synapses_out=synapses[2], aliases=[[] for _ in range(hidden)],
+        threshold=ints(config.threshold), threshold_out=ints(config.threshold_out),
+        has_bias=bool(np.any(config.bias) or np.any(config.bias_out)), bias=ints(config.bias), bias_out=ints(config.bias_out),
+        weight_shift_inp=config.shift_in, weight_shift_rec=config.shift_rec, weight_shift_out=config.shift_out,
+        dash_mem=ints(config.dash_mem), dash_mem_out=ints(config.dash_mem_out),
+        dash_syns=[[int(d), 0] for d in config.dash_syn], dash_syns_out=[[int(d)] for d in config.dash_syn_out], name="snnmap")
+    output_spikes = np.asarray(layer.evolve(np.minimum(raster, 255).astype(int).tolist()), np.int64).reshape(-1, outputs)  # synapses stays alive: XyloLayer holds raw pointers into it
+    per_step = lambda record, n: np.asarray(record, np.int64).reshape(n, -1).T  # noqa: E731
+    return XyloRecord(np.asarray(layer.rec_recurrent_spikes, np.int64).reshape(-1, hidden), output_spikes,
+                      per_step(layer.rec_v_mem, hidden), per_step(layer.rec_i_syn, hidden),
+                      per_step(layer.rec_v_mem_out, outputs), per_step(layer.rec_i_syn_out, outputs))
