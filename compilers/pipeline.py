@@ -1,6 +1,6 @@
 """The compiler: one explicit list of passes from a float Graph to a Program.
 
-    lower -> quantize -> expand synapses -> partition -> place -> build program
+    fold -> lower -> quantize -> expand synapses -> partition -> place -> build program
 
 Each pass is a plain function; after each one the pipeline checks the value it made
 and, on failure, names the pass and the passes that ran before it.
@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
+from snnmap.compilers.fold import fold
 from snnmap.compilers.lower import lower
 from snnmap.compilers.partition import Partition, core_traffic, partition
 from snnmap.compilers.placement import Placement, place
@@ -37,8 +38,10 @@ class PassError(SnnmapError):
 
 @dataclass(frozen=True, eq=False)
 class Compiled:
-    """Everything the passes made; ``program`` is what gets written and simulated."""
+    """Everything the passes made; ``program`` is what gets written and simulated;
+    ``folded`` is the graph that lowering read."""
 
+    folded: Graph
     spiking: SpikingGraph
     qgraph: QGraph
     quantization: pd.DataFrame
@@ -108,7 +111,7 @@ def _check_program(program: Program) -> None:
 def compile_graph(graph: Graph, target: Target, calibration: Mapping[str, np.ndarray], *, seed: int = 0, progress: bool = False) -> Compiled:
     """Run every pass on ``graph`` for ``target``, calibrating on ``calibration`` ``{input: [T, B, ...]}``;
     ``progress`` shows a bar on a terminal."""
-    with tqdm(total=6, desc="compile", disable=None if progress else True, leave=False) as bar:
+    with tqdm(total=7, desc="compile", disable=None if progress else True, leave=False) as bar:
         return _run_passes(graph, target, calibration, seed, bar)
 
 
@@ -130,7 +133,8 @@ def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarr
         bar.update()
         return value
 
-    spiking = run("lower", lower, graph, input_encodings(graph, calibration))
+    folded = run("fold", fold, graph, check=Graph.shapes)
+    spiking = run("lower", lower, folded, input_encodings(folded, calibration))
     float_run = run_float(spiking, calibration)
     qgraph = run("quantize", quantize, spiking, target, calibration, float_run, check=_check_qgraph)
     integer_run = run_reference(qgraph, calibration)
@@ -145,4 +149,4 @@ def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarr
     metadata = {"layers": layers, "cnn_macs_per_step": cnn_macs(graph, spiking), "calibration_steps": int(next(iter(calibration.values())).shape[0]),
                 "calibration_batch": int(next(iter(calibration.values())).shape[1]), **dict(qgraph.metadata)}
     program = run("build program", build_program, qgraph, index, synapses, part, placement, target, metadata, check=_check_program)
-    return Compiled(spiking, qgraph, summary, index, synapses, rates, part, placement, program)
+    return Compiled(folded, spiking, qgraph, summary, index, synapses, rates, part, placement, program)
