@@ -75,21 +75,12 @@ def test_snntorch_conv_snn_spikes_like_snntorch(snntorch_file, rng):
     net, path = snntorch_file
     graph = read_nir(path)
     x = spikes(rng, 3)
-    layers = {str(i): m for i, m in enumerate(net) if isinstance(m, snn.Leaky)}
-    recorded = {name: [] for name in layers}
-    for name, layer in layers.items():
-        layer.register_forward_hook(lambda m, args, out, name=name: recorded[name].append(out[0] if isinstance(out, tuple) else out))
-    snn_utils.reset(net)
-    with torch.no_grad():
-        for t in range(T):
-            net(torch.from_numpy(x[t]))
-            for name, layer in layers.items():
-                assert not torch.any(layer.mem == layer.threshold), f"layer {name} hits its threshold exactly at step {t}"
-    ours = run_graph(graph, {"input": x}, record=list(layers)).recorded
-    for name in layers:
-        theirs = torch.stack(recorded[name]).numpy()
-        assert theirs.sum() > 0
-        np.testing.assert_array_equal(ours[name], theirs, err_msg=f"spikes of layer {name}")
+    theirs, margin = snntorch_spikes(net, x)
+    assert margin > 0, "a membrane hits its threshold exactly"
+    ours = run_graph(graph, {"input": x}, record=list(theirs)).recorded
+    for name, spiked in theirs.items():
+        assert spiked.sum() > 0
+        np.testing.assert_array_equal(ours[name], spiked, err_msg=f"spikes of layer {name}")
     assert graph.nodes["1"].alpha == np.float32(0.8) and graph.nodes["1"].gain == 1 and graph.nodes["1"].gain_mode == "1"
 
 
@@ -105,6 +96,68 @@ def test_snntorch_file_through_compile_and_verify_cli(snntorch_file, tmp_path, r
     out = tmp_path / "out"
     assert main(["compile", str(path), "--target", "generic-core", "--input", str(frames), "-o", str(out)]) == 0
     assert main(["verify", str(out), "--input", str(frames)]) == 0
+    assert "bit-exact: yes" in capsys.readouterr().out
+
+
+def snntorch_pooled_net(order: str):
+    """snnTorch's commonest conv SNNs with an average pool on a linear path: "spikes" pools a
+    Leaky's spikes into the Linear (Conv2d -> Leaky -> AvgPool2d -> Flatten -> Linear -> Leaky),
+    "currents" pools the conv's currents (the tutorial order Conv2d -> AvgPool2d -> Leaky)."""
+    torch.manual_seed(6)
+    conv, pool = torch.nn.Conv2d(2, 4, 3, padding=1), torch.nn.AvgPool2d(2)
+    middle = [leaky((4, 8, 8), 0.8), pool] if order == "spikes" else [pool, leaky((4, 4, 4), 0.8)]
+    net = torch.nn.Sequential(conv, *middle, torch.nn.Flatten(), torch.nn.Linear(64, 10), leaky((10,), 0.9, output=True))
+    with torch.no_grad():
+        conv.weight *= 3
+        net[4].weight *= 4
+    return net
+
+
+def snntorch_spikes(net, x: np.ndarray) -> tuple[dict[str, np.ndarray], float]:
+    """Every Leaky's spikes over ``x`` [T, B, ...] by snnTorch itself, keyed by layer index, and
+    the closest any membrane came to its threshold."""
+    layers = {str(i): m for i, m in enumerate(net) if isinstance(m, snn.Leaky)}
+    recorded = {name: [] for name in layers}
+    for name, layer in layers.items():
+        layer.register_forward_hook(lambda m, args, out, name=name: recorded[name].append(out[0] if isinstance(out, tuple) else out))
+    snn_utils.reset(net)
+    margin = np.inf
+    with torch.no_grad():
+        for t in range(x.shape[0]):
+            net(torch.from_numpy(x[t]))
+            margin = min([margin, *(float((layer.mem - layer.threshold).abs().min()) for layer in layers.values())])
+    return {name: torch.stack(v).numpy() for name, v in recorded.items()}, margin
+
+
+@pytest.mark.parametrize("order", ["spikes", "currents"])
+def test_snntorch_pools_on_a_linear_path_fold_spike_like_snntorch_and_compile_bit_exactly(order, tmp_path, rng, capsys, one_torch_thread):
+    """Issue 12: the average pool folds into the Linear after it or the conv before it; the
+    float network spikes as snnTorch's before and after the fold (no membrane comes within
+    1e-5 of a threshold, so float rounding cannot flip a spike) and compiles bit-exactly."""
+    net = snntorch_pooled_net(order)
+    nir.write(str(tmp_path / "net.nir"), export_to_nir(net, torch.zeros(1, 2, 8, 8), ignore_dims=[0]))
+    graph = read_nir(tmp_path / "net.nir")
+    x = spikes(rng, 3)
+    theirs, margin = snntorch_spikes(net, x)
+    assert margin > 1e-5
+    compiled = compile_graph(graph, load_target("generic-core"), {"input": spikes(rng, 2)})
+    folded = compiled.folded
+    assert [n for n, node in folded.nodes.items() if isinstance(node, ir.AvgPool2d)] == [] and {"0", "4"} <= set(folded.nodes)
+    for g in (graph, folded):
+        ours = run_graph(g, {"input": x}, record=list(theirs)).recorded
+        for name, spiked in theirs.items():
+            assert spiked.sum() > 0
+            np.testing.assert_array_equal(ours[name], spiked, err_msg=f"spikes of layer {name}")
+    fresh = {"input": spikes(rng, 2)}
+    trace, ref = simulate(compiled.program, fresh), run_reference(compiled.qgraph, fresh)
+    for name in ref.spikes:
+        assert ref.spikes[name].any()
+        np.testing.assert_array_equal(trace.spikes[name], ref.spikes[name], err_msg=name)
+        np.testing.assert_array_equal(trace.membrane[name], ref.membrane[name], err_msg=name)
+    frames = tmp_path / "frames.npz"
+    np.savez(frames, input=(rng.random((50, 2, 2, 8, 8)) < 0.3).astype(np.float32))
+    assert main(["compile", str(tmp_path / "net.nir"), "--target", "generic-core", "--input", str(frames), "-o", str(tmp_path / "out")]) == 0
+    assert main(["verify", str(tmp_path / "out"), "--input", str(frames)]) == 0
     assert "bit-exact: yes" in capsys.readouterr().out
 
 
