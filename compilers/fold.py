@@ -35,10 +35,10 @@ before a padded conv); such a fold is refused, as is a padded pool after a conv 
 average next to a conv (its divisor varies by position, a conv's kernel does not).
 
 Every tap of a folded conv is a synapse of the expansion, so its synapse count is the real
-composition's taps where the offsets fill ``0, D, 2D, ..``; an irregular offset set (a
-dilated conv after a pool narrower than its stride, a conv of stride greater than its kernel
-before a pool) leaves zero taps inside the kernel, and a pixel that no pool window covers
-gets zero Linear columns; both count as synapses.
+composition's taps where the offsets fill ``0, D, 2D, ..``; an irregular offset set (e.g. a
+2x2 stride-2 pool before a conv of dilation 2: offsets 0, 1, 4, 5; a 2x2 stride-3 conv before
+a pool: 0, 1, 3, 4) leaves zero taps inside the kernel, and a pixel that no pool window
+covers gets zero Linear columns; both count as synapses.
 
 A pool that reads spikes and feeds neurons (a spiking pool layer) stays. A MaxPool2d on the
 output of a Conv2d or Linear takes the max over synaptic currents: not linear, and no spiking
@@ -219,7 +219,7 @@ class _View:
         edges = self.into(name)
         return edges[0].src if len(edges) == 1 and not edges[0].delay else None
 
-    def is_(self, name: str, cls) -> bool:
+    def is_(self, name: str, cls: type | tuple[type, ...]) -> bool:
         return isinstance(self.nodes[name], cls)
 
     def rebuilt(self, nodes: dict[str, ir.Node], edges: list[Edge], orphans: tuple[str, ...]) -> Graph:

@@ -38,13 +38,13 @@ def _pool(draw, size: int, fit: str) -> tuple[ir.Node, int]:
 
 @st.composite
 def pooled_networks(draw):
-    """Input -> conv0 -> pools -> LIF [-> spiking sum pool -> LIF] -> pools -> conv1 -> pool
-    -> LIF -> [pool] -> Flatten [-> diagonal Linear, a NIR Scale] -> Linear -> LIF, weights in
+    """Input -> [pool] -> conv0 -> pools -> LIF [-> spiking sum pool -> LIF] -> pools -> conv1 ->
+    [pool] -> LIF -> pools -> Flatten [-> diagonal Linear, a NIR Scale] -> Linear -> LIF, weights in
     quarters. Returns the graph, a spike input, and per weight layer the ops from its spike
     source (source shape, [(name, node)]) for the tap count."""
     rng = np.random.default_rng(draw(st.integers(0, 2**31)))
     q = lambda *shape: (rng.integers(-3, 7, shape) / 4).astype(np.float32)  # noqa: E731
-    channels, size = draw(st.integers(1, 2)), draw(st.integers(8, 12))
+    channels, size = draw(st.integers(1, 2)), draw(st.integers(10, 16))
     nodes, edges, chains = {"x": ir.Input((channels, size, size))}, [], {}
     state = {"last": "x", "shape": (channels, size, size)}
 
@@ -70,7 +70,7 @@ def pooled_networks(draw):
 
     for i in range(2):
         src_shape, padding = state["shape"], draw(st.integers(0, 1))
-        ops = pools(f"a{i}", draw(st.sampled_from([1, 2, 0])) if i else 0, "tile" if padding else "any")
+        ops = pools(f"a{i}", draw(st.sampled_from([1, 2, 0] if i else [0, 1])), "tile" if padding else "any")
         c, side = state["shape"][:2]
         k = draw(st.sampled_from([k for k in (1, 2, 3) if k <= side + 2 * padding]))
         stride = draw(st.sampled_from([1, 2])) if k > 1 else 1
@@ -84,7 +84,7 @@ def pooled_networks(draw):
             edges += [Edge(state["last"], "spool"), Edge("spool", "spool_lif")]
             state["last"], state["shape"] = "spool_lif", (state["shape"][0], state["shape"][1] // 2, state["shape"][2] // 2)
     src_shape = state["shape"]
-    ops = pools("head", draw(st.sampled_from([1, 0])), "cover")
+    ops = pools("head", draw(st.sampled_from([1, 2, 0])), "cover")
     features = int(np.prod(state["shape"]))
     ops.append(("flat", ir.Flatten()))
     if draw(st.booleans()):
