@@ -98,13 +98,15 @@ def pooled_networks(draw):
     return Graph(nodes, edges), x, chains
 
 
-def _spikes_and_membranes(graph: Graph, x: np.ndarray) -> dict[str, np.ndarray]:
-    """Every LIF's spikes and membrane (after the reset) per step, from the float interpreter."""
+def _spikes_and_membranes(graph: Graph, x: np.ndarray | dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Every LIF's spikes and membrane (after the reset) per step, from the float interpreter;
+    ``x`` feeds the input "x", or is ``{input: [T, B, ...]}``."""
+    feeds = x if isinstance(x, dict) else {"x": x}
     evaluator, lifs = _Evaluator(graph), graph.of_type(ir.LIF)
     steps = {f"{n}/{what}": [] for n in lifs for what in ("spikes", "membrane")}
     with torch.no_grad():
-        for t in range(x.shape[0]):
-            values = evaluator.step({"x": torch.from_numpy(x[t])})
+        for t in range(next(iter(feeds.values())).shape[0]):
+            values = evaluator.step({name: torch.from_numpy(v[t]) for name, v in feeds.items()})
             for n in lifs:
                 steps[f"{n}/spikes"].append(values[n].numpy())
                 steps[f"{n}/membrane"].append(evaluator.membrane[n].numpy().copy())
@@ -233,3 +235,33 @@ def test_the_tutorial_csnn_through_the_cli_is_a_one_line_error(tmp_path, capsys)
                  "-o", str(tmp_path / "out")])
     errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("snnmap: error:")]
     assert code == 2 and len(errors) == 1 and "max over the synaptic currents" in errors[0] and not (tmp_path / "out").exists()
+
+
+def test_a_nir_scale_between_a_neuron_and_an_affine_folds_into_the_affine(one_torch_thread):
+    """The reader makes such a Scale a diagonal Linear (it feeds no neuron and no layer feeds it
+    alone); the fold multiplies it into the Affine's columns, so the network compiles."""
+    from snnmap.frontends.nir import from_nir
+    from snnmap.reference import run_reference
+    from snnmap.sim import simulate
+
+    rng = np.random.default_rng(3)
+    q = lambda *shape: (rng.integers(-2, 7, shape) / 4).astype(np.float32)  # noqa: E731
+    lif = lambda n: {"type": "LIF", "tau": np.full(n, 2e-4, np.float32), "r": np.full(n, 2.0, np.float32), "v_leak": np.zeros(n, np.float32),  # noqa: E731
+                     "v_threshold": np.ones(n, np.float32), "v_reset": np.zeros(n, np.float32)}
+    nodes = {"input": {"type": "Input", "shape": np.array([4])}, "fc1": {"type": "Affine", "weight": q(5, 4), "bias": q(5)}, "l1": lif(5),
+             "s": {"type": "Scale", "scale": q(5)}, "fc2": {"type": "Affine", "weight": q(3, 5), "bias": q(3)}, "l2": lif(3),
+             "output": {"type": "Output", "shape": np.array([3])}}
+    names = list(nodes)
+    graph = from_nir({"type": "NIRGraph", "nodes": nodes, "edges": list(zip(names, names[1:]))})
+    assert isinstance(graph.nodes["s"], ir.Linear)
+    folded = fold(graph)
+    assert "s" not in folded.nodes and folded.inputs_of("fc2") == [["l1"]]
+    x = (rng.random((T, 3, 4)) < 0.6).astype(np.float32)
+    before, after = _spikes_and_membranes(graph, {"input": x}), _spikes_and_membranes(folded, {"input": x})
+    for key in before:
+        np.testing.assert_array_equal(after[key], before[key], err_msg=key)
+    assert before["l2/spikes"].any()
+    compiled = compile_graph(graph, load_target("generic-core"), {"input": x})
+    trace, ref = simulate(compiled.program, {"input": x}), run_reference(compiled.qgraph, {"input": x})
+    for name in ref.spikes:
+        np.testing.assert_array_equal(trace.spikes[name], ref.spikes[name], err_msg=name)
