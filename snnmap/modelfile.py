@@ -57,7 +57,7 @@ def load_model(path: str | os.PathLike, *, trust_pickle: bool = False) -> nn.Mod
         raise SnnmapError(f"{path}: {'is a directory' if path.is_dir() else 'no such file'}; pass the path of a .pt model file (make one with 'snnmap new')")
     data = path.read_bytes()
     if not zipfile.is_zipfile(io.BytesIO(data)):
-        raise SnnmapError(f"{path}: not a PyTorch model file (truncated or another format); write models with 'snnmap new' or snnmap.save_model")
+        raise SnnmapError(f"{path}: not a PyTorch model file (truncated or another format); write models with 'snnmap new' or 'snnmap train'")
     try:
         record = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
@@ -70,7 +70,7 @@ def load_model(path: str | os.PathLike, *, trust_pickle: bool = False) -> nn.Mod
         return _from_record(path, record)
     if trust_pickle:
         return _load_pickled_module(path, data)
-    raise SnnmapError(f"{path}: not an snnmap model file (no format tag {FORMAT!r}); write it with 'snnmap new' or snnmap.save_model")
+    raise SnnmapError(f"{path}: not an snnmap model file (no format tag {FORMAT!r}); write it with 'snnmap new' or 'snnmap train'")
 
 
 def _from_record(path: Path, record: dict) -> nn.Module:
@@ -79,7 +79,10 @@ def _from_record(path: Path, record: dict) -> nn.Module:
         raise SnnmapError(f"{path}: model file version {version!r} is not supported (this snnmap reads version {VERSION}); upgrade snnmap or re-save the model")
     missing = [key for key in ("architecture", "state_dict", "alpha", "gain", "metadata") if key not in record]
     if missing:
-        raise SnnmapError(f"{path}: model file lacks {', '.join(missing)}; re-save it with snnmap.save_model")
+        raise SnnmapError(f"{path}: model file lacks {', '.join(missing)}; write it again with 'snnmap new' or 'snnmap train'")
+    if not isinstance(record["metadata"], dict):
+        raise SnnmapError(f"{path}: the model's metadata is a {type(record['metadata']).__name__}, not a table of names to values; "
+                          "the file is damaged or not written by snnmap, write it again with 'snnmap new' or 'snnmap train'")
     arch = record["architecture"]
     name = arch.get("name") if isinstance(arch, dict) else None
     if name not in MODELS:
@@ -89,7 +92,8 @@ def _from_record(path: Path, record: dict) -> nn.Module:
         kwargs = {"alpha": record["alpha"], "gain": record["gain"]} if record["alpha"] is not None else {}
         model = build_model(name, config, **kwargs)
     except (TypeError, ValueError) as exc:
-        raise SnnmapError(f"{path}: invalid architecture spec ({_first_line(exc)})") from exc
+        raise SnnmapError(f"{path}: invalid architecture spec ({_first_line(exc)}); the file is damaged or not written by snnmap, "
+                          "write it again with 'snnmap new' or 'snnmap train'") from exc
     _load_state(path, model, record["state_dict"])
     model.metadata = dict(record["metadata"])
     return model.eval()

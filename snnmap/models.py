@@ -22,6 +22,8 @@ from torch import Tensor, nn
 
 from snnmap.nn import LIF, Gain, gain_value
 
+MAX_LAYER_ELEMENTS = 2**28  # weights or neurons per layer: 1 GiB of float32, over 1,000 times the paper's largest layer
+
 
 @dataclass(frozen=True)
 class LidarConfig:
@@ -43,11 +45,14 @@ class LidarConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
         positive = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("padding", "bias", "channels")}
-        bad = [name for name, value in positive.items() if not (isinstance(value, int) and value > 0)]
-        if bad or not self.channels or min(self.channels) <= 0 or self.padding < 0:
+        bad = [name for name, value in positive.items() if not (type(value) is int and value > 0)]
+        if bad or not self.channels or min(self.channels) <= 0 or type(self.padding) is not int or self.padding < 0:
             raise ValueError(f"invalid LidarConfig: {', '.join(bad) or 'channels/padding'} must be positive integers")
         if self.feature_size() <= 0:
             raise ValueError(f"image_size {self.image_size} is too small for {len(self.channels)} conv+pool stages")
+        for layer, what, count in self.layer_sizes():
+            if count > MAX_LAYER_ELEMENTS:
+                raise ValueError(f"layer {layer} would have {count:,} {what}, over the limit of {MAX_LAYER_ELEMENTS:,} per layer")
 
     def feature_size(self) -> int:
         """Side length of the feature map after the last pooling stage."""
@@ -55,6 +60,18 @@ class LidarConfig:
         for _ in self.channels:
             side = (side + 2 * self.padding - self.kernel_size + 1) // self.pool
         return side
+
+    def layer_sizes(self) -> list[tuple[str, str, int]]:
+        """(layer, "weights" | "neurons", count) for every layer, from the sizes alone (nothing is allocated)."""
+        sizes = [("lidar", "neurons", self.image_size**2)]
+        side, channels = self.image_size, 1
+        for i, out in enumerate(self.channels, start=1):
+            conv = side + 2 * self.padding - self.kernel_size + 1
+            sizes += [(f"conv{i}", "weights", channels * out * self.kernel_size**2), (f"conv{i}", "neurons", out * max(conv, 0) ** 2)]
+            side, channels = conv // self.pool, out
+        widths = (("fc1", self.flat_features(), self.fc1), ("fc2", self.kinematics, self.fc2), ("fc3", self.fc2, self.fc3),
+                  ("fc4", self.fc1 + self.fc3, self.outputs))
+        return sizes + [(name, "weights", inputs * outputs) for name, inputs, outputs in widths]
 
     def flat_features(self) -> int:
         return self.channels[-1] * self.feature_size() ** 2
