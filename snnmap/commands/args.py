@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
+MAX_SEED = 2**32 - 1  # the widest range every generator snnmap seeds (numpy, torch) accepts
+
 
 def alpha(text: str) -> float:
     try:
@@ -23,6 +25,17 @@ def positive(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a positive integer, not {text!r}") from None
     if value <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive integer, not {value}")
+    return value
+
+
+def seed(text: str) -> int:
+    """A random seed: an integer in 0..MAX_SEED."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a seed must be an integer in 0..{MAX_SEED}, not {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"a seed must be an integer in 0..{MAX_SEED}, not {value}")
     return value
 
 

@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from snnmap.commands.args import alpha, positive
+from snnmap.commands.args import alpha, positive, seed
 from snnmap.errors import SnnmapError
 from snnmap.nn import GAINS
 
@@ -113,10 +113,10 @@ def _training_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--window", type=positive, default=20, help="BPTT window in frames (default 20 = 2 s at 10 fps)")
     parser.add_argument("--batch", type=positive, default=16, help="windows per Adam step (default 16)")
     parser.add_argument("--lr", type=_learning_rate, default=1e-3, help="Adam learning rate (default 1e-3)")
-    parser.add_argument("--seed", type=int, default=0, help="weight initialisation and window-order seed (default 0)")
+    parser.add_argument("--seed", type=seed, default=0, help="weight initialisation and window-order seed (default 0)")
     parser.add_argument("--loss", choices=SNN_LOSSES, default="membrane",
                         help="SNN loss: MSE of tanh(V - threshold) of the output membrane (default) or of the remapped spikes 2s-1 (the paper's)")
-    parser.add_argument("--split-seed", type=int, default=0, help="seed of the sequence-level fold split (default 0)")
+    parser.add_argument("--split-seed", type=seed, default=0, help="seed of the sequence-level fold split (default 0)")
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto", help="auto: CUDA when available (default)")
     parser.add_argument("--threads", type=positive, help="torch CPU threads per run (default: all cores; 1 is faster on a busy machine)")
 
@@ -127,7 +127,7 @@ def register(sub) -> None:
     gen = actions.add_parser("generate", help="simulate drives and write a dataset folder", description="Simulate the paper's recordings and write a dataset folder.")
     gen.add_argument("-o", "--output", required=True, metavar="DIR", help="dataset folder to write (must be new or empty)")
     gen.add_argument("--sequences", type=positive, default=38, help="number of drives (default 38, as the paper)")
-    gen.add_argument("--seed", type=int, default=0, help="generator seed (default 0)")
+    gen.add_argument("--seed", type=seed, default=0, help="generator seed (default 0)")
     gen.add_argument("--overwrite", action="store_true", help="replace an existing dataset folder")
     gen.set_defaults(run=cmd_data_generate)
     show = actions.add_parser("show", help="print a dataset's per-sequence table; with -o write PNG figures",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from snnmap.commands.args import add_model_arguments, graph_from_args, positive
+from snnmap.commands.args import add_model_arguments, graph_from_args, positive, seed
 
 
 def _frames(args: argparse.Namespace, shapes: dict, frames: int, batch: int, seed: int) -> dict:
@@ -83,7 +83,7 @@ def register(sub) -> None:
     comp.add_argument("-o", "--output", metavar="OUTDIR", help="output folder (default MODEL-TARGET)")
     comp.add_argument("--calibration-frames", type=positive, default=32, metavar="N", help="generated frames to calibrate on (default 32, 4 drives)")
     comp.add_argument("--input", metavar="FILE", help="calibrate on these frames (a frames .npz or a dataset folder) instead")
-    comp.add_argument("--seed", type=int, default=0, help="seed of the generated frames and the placement (default 0)")
+    comp.add_argument("--seed", type=seed, default=0, help="seed of the generated frames and the placement (default 0)")
     comp.set_defaults(run=cmd_compile)
 
     ver = sub.add_parser("verify", help="check the simulator against the PyTorch integer reference, bit for bit",
@@ -91,7 +91,7 @@ def register(sub) -> None:
                                      "same inputs; print 'bit-exact: yes' or 'bit-exact: no' with the first difference (exit 1).")
     ver.add_argument("outdir", metavar="OUTDIR", help="a folder written by 'snnmap compile'")
     ver.add_argument("--frames", type=positive, default=50, metavar="N", help="timesteps to run (default 50)")
-    ver.add_argument("--seed", type=int, default=0, help="seed of the generated frames (default 0)")
+    ver.add_argument("--seed", type=seed, default=0, help="seed of the generated frames (default 0)")
     ver.add_argument("--input", metavar="FILE", help="frames .npz or dataset folder instead of generated frames")
     ver.set_defaults(run=cmd_verify)
 

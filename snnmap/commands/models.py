@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from snnmap.commands.args import add_model_arguments, alpha, graph_from_args
+from snnmap.commands.args import add_model_arguments, alpha, graph_from_args, seed
 from snnmap.errors import SnnmapError
 from snnmap.nn import GAINS
 
@@ -50,7 +50,7 @@ def register(sub) -> None:
     new.add_argument("kind", choices=list(MODELS))
     new.add_argument("--alpha", type=alpha, help="LIF membrane decay in [0, 1] (default 0.6)")
     new.add_argument("--gain", choices=GAINS, help="LIF input gain: 1-alpha as the paper writes it, or 1 (default 1-alpha)")
-    new.add_argument("--seed", type=int, default=0, help="weight initialisation seed (default 0)")
+    new.add_argument("--seed", type=seed, default=0, help="weight initialisation seed (default 0)")
     new.add_argument("-o", "--output", required=True, metavar="FILE", help="model file to write (.pt)")
     new.set_defaults(run=cmd_new)
 
