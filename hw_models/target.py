@@ -79,7 +79,7 @@ class Core:
     max_input_axons: int = bounded(1, 1 << 32)
     max_fanout: int = bounded(1, 1 << 32)
     conv_weight_storage: Literal["expanded", "shared"]
-    routing_memory_bits: int = bounded(0, 1 << 48)
+    routing_memory_bits: int = bounded(1, 1 << 48)
     synapse_index_bits: int = bounded(0, 64)
     routing_entry_bits: int = bounded(1, 1024)
 
