@@ -13,13 +13,12 @@ from __future__ import annotations
 import contextlib
 import json
 import shutil
-import tempfile
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
 
-from snnmap.atomic import atomic_write
+from snnmap.atomic import atomic_write, staging_dir, temporary_path
 from snnmap.errors import SnnmapError
 from snnmap.ir.graph import Graph
 from snnmap.ir.serialize import save_graph
@@ -31,13 +30,12 @@ def staged_dir(outdir: Path) -> Iterator[Path]:
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
         raise SnnmapError(f"{outdir} exists and is not a folder; choose another -o OUTDIR")
-    outdir.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.", dir=outdir.parent))
+    staging = staging_dir(outdir)
     try:
         yield staging
         old = None
         if outdir.exists():
-            old = outdir.with_name(f".{outdir.name}.old-{staging.name}")
+            old = temporary_path(outdir, "old")
             outdir.rename(old)
         staging.rename(outdir)
         if old is not None:

@@ -36,7 +36,6 @@ import json
 import os
 import re
 import shutil
-import tempfile
 import zipfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -44,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from snnmap.atomic import atomic_write
+from snnmap.atomic import atomic_write, staging_dir, temporary_path
 from snnmap.errors import SnnmapError
 
 FORMAT = "snnmap-lidar-dataset"
@@ -166,8 +165,7 @@ def _staging(out_dir: Path, overwrite: bool) -> Iterator[Path]:
         raise SnnmapError(f"{out_dir} is a file, not a folder; choose another output folder")
     if out_dir.is_dir() and any(out_dir.iterdir()) and not overwrite:
         raise SnnmapError(f"{out_dir} already exists and is not empty; choose a new folder or pass overwrite=True")
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}.tmp-"))
+    tmp = staging_dir(out_dir)
     try:
         yield tmp
         for folder, _, files in os.walk(tmp):
@@ -176,8 +174,8 @@ def _staging(out_dir: Path, overwrite: bool) -> Iterator[Path]:
                 os.chmod(os.path.join(folder, name), 0o644)
         old = None
         if out_dir.exists():
-            old = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}.old-"))
-            os.replace(out_dir, old / "data")
+            old = temporary_path(out_dir, "old")
+            os.replace(out_dir, old)
         os.replace(tmp, out_dir)
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
