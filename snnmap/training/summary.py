@@ -27,6 +27,7 @@ import io
 import json
 import math
 import os
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -216,6 +217,18 @@ def plot_ops(table: pd.DataFrame, path: Path) -> Path:
     return _save(figure, path)
 
 
+def _read_trace(trace: Path, name: str | None, runs_csv: Path) -> tuple[str, np.ndarray, np.ndarray]:
+    """(sequence name, output, label) of a trace file: ``name``, or its first sequence when None."""
+    try:
+        with np.load(trace, allow_pickle=False) as archive:
+            if name is None:
+                name = min(k[len("output_"):] for k in archive.files if k.startswith("output_"))
+            return name, archive[f"output_{name}"].astype(float), archive[f"label_{name}"].astype(float)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise SnnmapError(f"{trace}: not a readable trace file ({type(exc).__name__}); restore it, or delete its line from "
+                          f"{runs_csv} and rerun 'snnmap sweep' with the same -o to redo the run") from None
+
+
 def plot_traces(results: Path, runs: pd.DataFrame, table: pd.DataFrame, gain: str, path: Path) -> Path | None:
     """Outputs on the first test sequence of the lowest fold for the largest alpha, the best
     alpha and the CNN, against the label; spurious output spikes marked (Figs. 6-8)."""
@@ -233,16 +246,17 @@ def plot_traces(results: Path, runs: pd.DataFrame, table: pd.DataFrame, gain: st
         if model == "lidar-snn":
             pick = pick[(pick["gain"].astype(str) == gain) & np.isclose(pick["alpha"].astype(float), alpha)]
         if len(pick):
-            panels.append((title, results / str(pick["trace_file"].iloc[0])))
+            trace = results / str(pick["trace_file"].iloc[0])
+            if not trace.is_file():
+                raise SnnmapError(f"{trace}: the trace file that runs.csv lists is missing; restore it, or delete its line from "
+                                  f"{results / 'runs.csv'} and rerun 'snnmap sweep' with the same -o to redo the run")
+            panels.append((title, trace))
     if not panels:
         return None
     figure = _figure(10.0, 2.2 * len(panels))
     name = None
     for row, (title, trace) in enumerate(panels):
-        with np.load(trace, allow_pickle=False) as archive:
-            if name is None:
-                name = min(k[len("output_"):] for k in archive.files if k.startswith("output_"))
-            output, label = archive[f"output_{name}"].astype(float), archive[f"label_{name}"].astype(float)
+        name, output, label = _read_trace(trace, name, results / "runs.csv")
         for col, channel in enumerate(("right", "left")):
             ax = figure.add_subplot(len(panels), 2, 2 * row + col + 1)
             frames = np.arange(len(label))

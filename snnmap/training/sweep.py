@@ -111,7 +111,25 @@ def read_runs(results: str | os.PathLike):
     missing = [c for c in RUN_COLUMNS if c not in table.columns]
     if missing:
         raise SnnmapError(f"{path} lacks the columns {', '.join(missing)}; it was not written by snnmap sweep")
+    _check_numbers(path, table)
     return table
+
+
+NUMERIC_COLUMNS = ("alpha", "fold", "folds", "test_mse", "train_loss", "error_rate", "spurious_rate", "missed_rate", "test_frames",
+                   "synaptic_ops_per_frame", "fc2_macs_per_frame", "elapsed_s")
+
+
+def _check_numbers(path: Path, table) -> None:
+    """Refuse a truncated or garbled table: every numeric cell a number (alpha may be empty: the CNN has none)."""
+    import pandas as pd
+
+    for column in NUMERIC_COLUMNS:
+        values = pd.to_numeric(table[column], errors="coerce")
+        bad = values.isna() & (table[column].notna() if column == "alpha" else True)
+        if bad.any():
+            row = int(bad.to_numpy().nonzero()[0][0])
+            raise SnnmapError(f"{path}: line {row + 2} has {column} = {table[column].iloc[row]!r}, not a number (truncated or garbled); "
+                              "restore the file, or delete that line and rerun 'snnmap sweep' with the same -o to redo the run")
 
 
 def _write_runs(results: Path, rows: list[dict]) -> None:
