@@ -31,15 +31,22 @@ def generated_inputs(shapes: Mapping[str, tuple[int, ...]], frames: int, batch: 
     return {"lidar": lidar, "kinematics": kinematics}
 
 
-def read_inputs(path: str | Path, shapes: Mapping[str, tuple[int, ...]], frames: int | None = None) -> dict[str, np.ndarray]:
-    """Inputs from a frames file or a dataset folder, checked against the network's input shapes."""
+FORMATS = "a frames .npz (one array per model input, from numpy.savez) or a dataset folder (snnmap data generate)"
+NPZ_MAGIC = b"PK"  # an .npz is a zip archive
+NPY_MAGIC = b"\x93NUMPY"
+
+
+def read_inputs(path: str | Path, shapes: Mapping[str, tuple[int, ...]], frames: int | None = None,
+                frames_flag: str = "--frames") -> dict[str, np.ndarray]:
+    """Inputs from a frames file or a dataset folder, checked against the network's input shapes;
+    ``frames_flag`` is the option that asked for ``frames`` (named in the error when there are fewer)."""
     path = Path(path)
     if path.is_dir():
-        values = _from_dataset(path, frames)
+        values = _from_dataset(path, frames, frames_flag)
     elif path.is_file():
         values = _from_frames_file(path)
     else:
-        raise SnnmapError(f"{path}: no such file or folder; pass a frames .npz or a dataset folder")
+        raise SnnmapError(f"{path}: no such file or folder; --input takes {FORMATS}")
     missing = set(shapes) - set(values)
     if missing:
         raise SnnmapError(f"{path}: has no array for input(s) {', '.join(sorted(missing))}; it holds {', '.join(sorted(values)) or 'nothing'}")
@@ -58,27 +65,36 @@ def read_inputs(path: str | Path, shapes: Mapping[str, tuple[int, ...]], frames:
     if len(steps) != 1:
         raise SnnmapError(f"{path}: inputs disagree on [T, B]: {sorted(steps)}")
     if frames is not None and next(iter(steps))[0] < frames:
-        raise SnnmapError(f"{path}: holds {next(iter(steps))[0]} frames, fewer than the {frames} asked for; ask for at most {next(iter(steps))[0]} frames")
+        held = next(iter(steps))[0]
+        raise SnnmapError(f"{path}: holds {held} frames, fewer than the {frames} asked for; pass {frames_flag} {held} or fewer")
     return out
 
 
 def _from_frames_file(path: Path) -> dict[str, np.ndarray]:
+    with open(path, "rb") as handle:
+        head = handle.read(len(NPY_MAGIC))
+    if head.startswith(NPY_MAGIC):
+        raise SnnmapError(f"{path}: a single .npy array, not a frames .npz; --input takes {FORMATS}")
+    if not head.startswith(NPZ_MAGIC):
+        raise SnnmapError(f"{path}: not a frames .npz (not a zip archive); --input takes {FORMATS}")
     try:
         with np.load(path, allow_pickle=False) as npz:
             return {key: npz[key] for key in npz.files}
-    except (ValueError, OSError, zipfile.BadZipFile) as exc:
-        raise SnnmapError(f"{path}: not a frames .npz file ({exc}); save arrays with numpy.savez") from None
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        reason = "it holds Python objects, not plain arrays" if "pickle" in str(exc) else f"truncated or damaged: {type(exc).__name__}"
+        raise SnnmapError(f"{path}: not a readable frames .npz ({reason}); --input takes {FORMATS}") from None
 
 
-def _from_dataset(path: Path, frames: int | None) -> dict[str, np.ndarray]:
+def _from_dataset(path: Path, frames: int | None, frames_flag: str) -> dict[str, np.ndarray]:
     from snnmap.data import load_dataset
 
     dataset = load_dataset(path)
     sequences = [seq.inputs() for seq in dataset]
     if not sequences:
-        raise SnnmapError(f"{path}: the dataset has no sequences")
+        raise SnnmapError(f"{path}: the dataset lists no sequences; write it again with 'snnmap data generate -o {path} --overwrite'")
     length = min(lidar.shape[0] for lidar, _ in sequences) if frames is None else frames
     usable = [s for s in sequences if s[0].shape[0] >= length]
     if not usable:
-        raise SnnmapError(f"{path}: no sequence has {length} frames")
+        longest = max(s[0].shape[0] for s in sequences)
+        raise SnnmapError(f"{path}: no sequence has {length} frames (the longest has {longest}); pass {frames_flag} {longest} or fewer")
     return {"lidar": np.stack([s[0][:length] for s in usable], axis=1), "kinematics": np.stack([s[1][:length] for s in usable], axis=1)}

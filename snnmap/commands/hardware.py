@@ -8,11 +8,12 @@ from pathlib import Path
 from snnmap.commands.args import add_model_arguments, graph_from_args, positive, seed
 
 
-def _frames(args: argparse.Namespace, shapes: dict, frames: int, batch: int, seed: int) -> dict:
+def _frames(args: argparse.Namespace, shapes: dict, frames: int, batch: int, seed: int, flag: str) -> dict:
+    """Generated frames, or those of ``--input``; ``flag`` is the option that set ``frames``."""
     from snnmap.inputs import generated_inputs, read_inputs
 
     if args.input:
-        return read_inputs(args.input, shapes, frames)
+        return read_inputs(args.input, shapes, frames, flag)
     return generated_inputs(shapes, frames, batch, seed)
 
 
@@ -29,8 +30,8 @@ def cmd_compile(args: argparse.Namespace) -> int:
 
     graph = graph_from_args(args)
     shapes = {name: graph.nodes[name].shape for name in graph.input_names}
-    calibration = _frames(args, shapes, args.calibration_frames, 4 if not args.input else 1, args.seed)
-    evaluation = _frames(args, shapes, args.calibration_frames, 1, args.seed + 1) if not args.input else calibration
+    calibration = _frames(args, shapes, args.calibration_frames, 4 if not args.input else 1, args.seed, "--calibration-frames")
+    evaluation = _frames(args, shapes, args.calibration_frames, 1, args.seed + 1, "--calibration-frames") if not args.input else calibration
     outdir = Path(args.output or f"{Path(args.model).stem}-{Path(args.target).stem}")
     report = compile_to_dir(graph, args.target, calibration, evaluation, outdir, seed=args.seed)
     print(compile_summary(report))
@@ -41,7 +42,7 @@ def cmd_compile(args: argparse.Namespace) -> int:
 def cmd_verify(args: argparse.Namespace) -> int:
     from snnmap.outputs import verify_dir
 
-    verdict = verify_dir(args.outdir, lambda shapes: _frames(args, shapes, args.frames, 1, args.seed))
+    verdict = verify_dir(args.outdir, lambda shapes: _frames(args, shapes, args.frames, 1, args.seed, "--frames"))
     print(verdict.line())
     return 0 if verdict.exact else 1
 
