@@ -126,3 +126,172 @@ def test_sigint_during_compile_exits_130_with_one_line(model_file, tmp_path, del
     _, err = process.communicate(timeout=120)
     assert (process.returncode, err) == (130, "snnmap: interrupted\n")
     assert not list(tmp_path.iterdir())
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory) -> Path:
+    """A LidarSNN with the paper's inputs but one conv stage and narrow layers: compiles in well under a second."""
+    from snnmap.modelfile import save_model
+    from snnmap.models import LidarConfig, build_model
+
+    path = tmp_path_factory.mktemp("tiny") / "tiny.pt"
+    save_model(build_model("lidar-snn", LidarConfig(channels=(2,), fc1=8, fc2=4, fc3=4), seed=0), path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def tiny_compiled(tiny_model) -> Path:
+    out = tiny_model.parent / "compiled"
+    assert main(["compile", str(tiny_model), "--target", "generic-core", "--calibration-frames", "4", "-o", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def dataset_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("data") / "d"
+    assert main(["data", "generate", "-o", str(out), "--sequences", "1", "--seed", "1"]) == 0
+    return out
+
+
+def run_main(args: list, capsys) -> tuple[int, str]:
+    capsys.readouterr()
+    code = main([str(a) for a in args])
+    return code, capsys.readouterr().err
+
+
+def test_export_to_an_existing_folder_is_a_one_line_error(tiny_model, tmp_path, capsys):
+    (tmp_path / "taken").mkdir()
+    code, err = run_main(["export", tiny_model, "-o", tmp_path / "taken"], capsys)
+    assert code == 2 and err == f"snnmap: error: {tmp_path / 'taken'} is a directory; pass a file name such as model.nir to -o\n"
+    assert list((tmp_path / "taken").iterdir()) == [] and list(tmp_path.iterdir()) == [tmp_path / "taken"]
+
+
+def test_data_show_into_an_existing_file_is_a_one_line_error(dataset_dir, tmp_path, capsys):
+    (tmp_path / "taken").write_text("keep me")
+    code, err = run_main(["data", "show", dataset_dir, "-o", tmp_path / "taken"], capsys)
+    assert code == 2 and err == f"snnmap: error: {tmp_path / 'taken'} exists and is not a folder; choose another -o PNGDIR\n"
+    assert (tmp_path / "taken").read_text() == "keep me"
+
+
+@pytest.mark.parametrize("command", ["compile", "verify"])
+def test_input_given_a_plain_npy_names_the_accepted_formats(tiny_model, tiny_compiled, tmp_path, capsys, command):
+    import numpy as np
+
+    np.save(tmp_path / "frames.npy", np.zeros((4, 5), np.float32))
+    args = ["compile", tiny_model, "--target", "generic-core", "-o", tmp_path / "out"] if command == "compile" else ["verify", tiny_compiled]
+    code, err = run_main([*args, "--input", tmp_path / "frames.npy"], capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert "a single .npy array, not a frames .npz; --input takes a frames .npz" in err and "or a dataset folder" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_text_file_as_input_is_not_called_pickled(tiny_compiled, tmp_path, capsys):
+    (tmp_path / "frames.npz").write_text("lidar,kinematics\n1,2\n")
+    code, err = run_main(["verify", tiny_compiled, "--input", tmp_path / "frames.npz"], capsys)
+    assert code == 2 and "not a frames .npz (not a zip archive); --input takes" in err
+    assert "pickle" not in err and "allow_pickle" not in err
+
+
+@pytest.mark.parametrize("command, flag", [("verify", "--frames"), ("compile", "--calibration-frames")])
+def test_too_few_frames_names_the_option_to_change(tiny_model, tiny_compiled, tmp_path, capsys, command, flag):
+    import numpy as np
+    from snnmap.data import sample_inputs
+
+    lidar, kinematics = sample_inputs(3, 1, seed=0)
+    np.savez(tmp_path / "f.npz", lidar=lidar[:, 0], kinematics=kinematics[:, 0])
+    args = ["verify", tiny_compiled] if command == "verify" else ["compile", tiny_model, "--target", "generic-core", "-o", tmp_path / "o"]
+    code, err = run_main([*args, "--input", tmp_path / "f.npz", flag, "7"], capsys)
+    assert code == 2 and err.endswith(f"holds 3 frames, fewer than the 7 asked for; pass {flag} 3 or fewer\n")
+
+
+def test_too_few_frames_in_a_dataset_names_the_option(tiny_compiled, dataset_dir, capsys):
+    code, err = run_main(["verify", tiny_compiled, "--input", dataset_dir, "--frames", "100000"], capsys)
+    assert code == 2 and "no sequence has 100000 frames (the longest has " in err and "pass --frames " in err
+
+
+def test_data_show_on_a_manifest_without_sequences(dataset_dir, tmp_path, capsys):
+    import json
+
+    manifest = json.loads((dataset_dir / "manifest.json").read_text())
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "manifest.json").write_text(json.dumps({**manifest, "sequences": []}))
+    code, err = run_main(["data", "show", tmp_path / "empty"], capsys)
+    assert code == 2 and err == (f"snnmap: error: {tmp_path / 'empty'}: the dataset lists no sequences; "
+                                 f"write it again with 'snnmap data generate -o {tmp_path / 'empty'} --overwrite'\n")
+
+
+def runs_table(rows: int = 4) -> str:
+    from snnmap.training.sweep import RUN_COLUMNS
+
+    lines = [",".join(RUN_COLUMNS)]
+    for i in range(rows):
+        cnn = i % 2 == 0
+        values = {"run_id": f"run{i}", "model": "lidar-cnn" if cnn else "lidar-snn", "gain": "" if cnn else "1", "alpha": "" if cnn else "0.6",
+                  "fold": i // 2, "folds": 2, "test_mse": 0.1 + i / 10, "train_loss": 0.2, "error_rate": 0.1, "spurious_rate": 0.05,
+                  "missed_rate": 0.05, "test_frames": 10, "synaptic_ops_per_frame": 100, "fc2_macs_per_frame": 5, "elapsed_s": 1.0,
+                  "device": "cpu", "model_file": f"models/run{i}.pt", "trace_file": f"traces/run{i}.npz"}
+        lines.append(",".join(str(values[c]) for c in RUN_COLUMNS))
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("damage, message", [
+    (lambda text: text[:-40], "runs.csv: line 5 has elapsed_s = '', not a number (truncated or garbled)"),
+    (lambda text: text.replace(",0.2,", ",0.2x,", 1), "runs.csv: line 2 has train_loss = '0.2x', not a number"),
+    (lambda text: text.replace(",0.6,", ",six,", 1), "runs.csv: line 3 has alpha = 'six', not a number"),
+])
+def test_summarize_a_truncated_or_garbled_runs_csv(tmp_path, capsys, damage, message):
+    (tmp_path / "runs.csv").write_text(damage(runs_table()))
+    code, err = run_main(["summarize", tmp_path], capsys)
+    assert code == 2 and err.startswith(f"snnmap: error: {tmp_path}/") and message in err and err.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs.csv"]
+
+
+def test_summarize_names_a_missing_trace_file(tmp_path, capsys):
+    (tmp_path / "runs.csv").write_text(runs_table())
+    code, err = run_main(["summarize", tmp_path], capsys)
+    assert code == 2 and f"{tmp_path / 'traces' / 'run1.npz'}: the trace file that runs.csv lists is missing" in err
+
+
+def test_a_target_without_routing_memory_is_refused_at_load(tiny_model, tmp_path, capsys):
+    import re
+    from importlib import resources
+
+    text = resources.files("snnmap.hw_models.targets").joinpath("generic-core.toml").read_text()
+    zero, count = re.subn(r"(?m)^routing_memory_bits = \d+", "routing_memory_bits = 0", text)
+    assert count == 1
+    (tmp_path / "zero.toml").write_text(zero)
+    code, err = run_main(["compile", tiny_model, "--target", tmp_path / "zero.toml", "-o", tmp_path / "out"], capsys)
+    assert code == 2 and "zero.toml: core.routing_memory_bits = 0 is out of range; use an integer in 1.." in err
+    assert "neurons per core" not in err and not (tmp_path / "out").exists()
+
+
+def test_output_folders_respect_the_umask(tiny_model, tmp_path, capsys):
+    previous = os.umask(0o027)
+    try:
+        assert main(["compile", str(tiny_model), "--target", "generic-core", "--calibration-frames", "2", "-o", str(tmp_path / "out")]) == 0
+    finally:
+        os.umask(previous)
+    assert (tmp_path / "out").stat().st_mode & 0o777 == 0o750
+    assert (tmp_path / "out" / "program.json").stat().st_mode & 0o777 == 0o640
+
+
+def test_the_next_compile_removes_what_a_killed_compile_left(tiny_model, tmp_path):
+    """SIGKILL in the middle of writing the output folder, then compile again to the same folder."""
+    code = ("import os, signal, sys\n"
+            "import snnmap.outputs\n"
+            "snnmap.outputs.atomic_write = lambda *a, **k: os.kill(os.getpid(), signal.SIGKILL)\n"
+            "from snnmap.cli import main\n"
+            "sys.exit(main(sys.argv[1:]))\n")
+    args = ["compile", str(tiny_model), "--target", "generic-core", "--calibration-frames", "2", "-o", "out"]
+    killed = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert killed.returncode == -signal.SIGKILL
+    [left] = list(tmp_path.iterdir())
+    assert left.name.startswith(".out.") and left.name.endswith(".tmp") and (left / "program.json").is_file()
+    live = tmp_path / f".out.{os.getppid()}-0123abcd.tmp"  # pytest's parent: alive, so its temporaries stay
+    live.mkdir()
+    other = tmp_path / ".other.999999999-0123abcd.tmp"  # another destination's: not ours to remove
+    other.mkdir()
+    result = snnmap_cli(*args, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, other.name, "out"])
+    assert (tmp_path / "out" / "program.json").is_file()

@@ -24,7 +24,11 @@ def cmd_data_generate(args: argparse.Namespace) -> int:
 def cmd_data_show(args: argparse.Namespace) -> int:
     from snnmap.data import load_dataset, summarize
 
+    if args.output and Path(args.output).exists() and not Path(args.output).is_dir():
+        raise SnnmapError(f"{args.output} exists and is not a folder; choose another -o PNGDIR")
     dataset = load_dataset(args.data)
+    if not len(dataset):
+        raise SnnmapError(f"{args.data}: the dataset lists no sequences; write it again with 'snnmap data generate -o {args.data} --overwrite'")
     table = summarize(dataset)
     print(table.to_markdown(index=False, floatfmt=".3g"))
     print(f"\n{len(dataset)} sequences, {int(table['frames'].sum()):,} frames, configurations: "

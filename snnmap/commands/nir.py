@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
 from snnmap.commands.args import seconds
+from snnmap.errors import SnnmapError
 
 
 def cmd_export(args: argparse.Namespace) -> int:
     from snnmap.frontends import load_graph
     from snnmap.frontends.nir_export import write_nir
 
+    if Path(args.output).is_dir():
+        raise SnnmapError(f"{args.output} is a directory; pass a file name such as model.nir to -o")
     graph = load_graph(args.model, trust_pickle=args.trust_pickle)
     exported = write_nir(graph, args.output, dt=args.dt, discretisation=args.discretisation)
     print(f"wrote {args.output}: NIR graph of {len(exported)} nodes from {len(graph.nodes)} snnmap nodes, "
