@@ -426,7 +426,7 @@ def load_report(outdir: str | os.PathLike) -> dict[str, Any]:
     path = Path(outdir)
     path = path / "report.json" if path.is_dir() else path
     if not path.is_file():
-        raise SnnmapError(f"no report at {outdir} ({path} does not exist); pass a folder written by write_report")
+        raise SnnmapError(f"no report at {outdir} ({path} does not exist); pass a folder written by 'snnmap compile -o OUTDIR'")
     try:
         document = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:

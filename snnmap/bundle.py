@@ -58,6 +58,7 @@ def read_bundle(path: str | os.PathLike, fmt: str, versions: tuple[int, ...]) ->
     try:
         with np.load(io.BytesIO(payload), allow_pickle=False) as npz:
             arrays = {key: npz[key] for key in npz.files}
-    except (ValueError, OSError, zipfile.BadZipFile) as exc:
-        raise SnnmapError(f"{npz_path}: cannot read arrays ({exc})") from None
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        reason = "it holds Python objects, not plain arrays" if "pickle" in str(exc) else f"truncated or damaged: {type(exc).__name__}"
+        raise SnnmapError(f"{npz_path}: cannot read arrays ({reason}); the file is damaged, write it again") from None
     return document, arrays

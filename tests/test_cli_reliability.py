@@ -295,3 +295,69 @@ def test_the_next_compile_removes_what_a_killed_compile_left(tiny_model, tmp_pat
     assert result.returncode == 0, result.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, other.name, "out"])
     assert (tmp_path / "out" / "program.json").is_file()
+
+
+def test_messages_name_cli_commands_not_python(tiny_compiled, dataset_dir, tmp_path, capsys):
+    """Each of these used to advise a Python function or argument."""
+    import shutil
+
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "keep").write_text("x")
+    code, err = run_main(["data", "generate", "-o", tmp_path / "d", "--sequences", "1"], capsys)
+    assert code == 2 and err.endswith("already exists and is not empty; choose a new -o DIR or pass --overwrite\n")
+
+    code, err = run_main(["data", "show", tmp_path / "nowhere"], capsys)
+    assert code == 2 and err.endswith(f"does not exist; create one with 'snnmap data generate -o {tmp_path / 'nowhere'}'\n")
+
+    shutil.copytree(dataset_dir, tmp_path / "broken")
+    next((tmp_path / "broken").glob("*.npz")).unlink()
+    code, err = run_main(["data", "show", tmp_path / "broken"], capsys)
+    assert code == 2 and err.endswith("restore the file or regenerate the dataset with 'snnmap data generate -o DIR --overwrite'\n")
+
+    shutil.copytree(tiny_compiled, tmp_path / "compiled")
+    (tmp_path / "compiled" / "report.json").unlink()
+    code, err = run_main(["report", tmp_path / "compiled"], capsys)
+    assert code == 2 and err.endswith("pass a folder written by 'snnmap compile -o OUTDIR'\n")
+
+
+def test_a_pickled_module_without_input_shapes_says_what_to_set(tmp_path, capsys):
+    torch.save(torch.nn.Sequential(torch.nn.Linear(2, 2)), tmp_path / "seq.pt")
+    code, err = run_main(["inspect", tmp_path / "seq.pt", "--trust-pickle"], capsys)
+    assert code == 2 and err.splitlines()[-1] == (
+        "snnmap: error: no shape for input 'input': the model does not record its input shapes and the CLI has no option "
+        "for them; set the module's input_shapes attribute to {'input': per-sample shape} before saving it")
+
+
+def test_data_show_on_a_file_says_it_is_a_file(tmp_path, capsys):
+    (tmp_path / "d.npz").write_bytes(b"PK")
+    code, err = run_main(["data", "show", tmp_path / "d.npz"], capsys)
+    assert code == 2 and "does not exist" not in err
+    assert err == f"snnmap: error: {tmp_path / 'd.npz'} is a file, not a dataset folder; pass the folder that 'snnmap data generate -o DIR' wrote\n"
+
+
+@pytest.mark.parametrize("command", ["inspect", "compile"])
+def test_a_folder_named_nir_is_not_called_missing(tmp_path, capsys, command):
+    (tmp_path / "x.nir").mkdir()
+    extra = ["--target", "generic-core", "-o", tmp_path / "out"] if command == "compile" else []
+    code, err = run_main([command, tmp_path / "x.nir", *extra], capsys)
+    assert code == 2 and "no such file" not in err
+    assert err == f"snnmap: error: {tmp_path / 'x.nir'}: is a directory, not a NIR file; pass the path of a .nir file (write one with 'snnmap export')\n"
+
+
+def test_compiled_arrays_holding_objects_are_not_called_pickled(tiny_compiled, tmp_path, capsys):
+    import hashlib
+    import io
+    import json
+    import shutil
+
+    import numpy as np
+
+    shutil.copytree(tiny_compiled, tmp_path / "c")
+    buffer = io.BytesIO()
+    np.savez(buffer, x=np.array([{}], dtype=object))
+    (tmp_path / "c" / "program.npz").write_bytes(buffer.getvalue())
+    document = json.loads((tmp_path / "c" / "program.json").read_text())
+    document["npz_sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()
+    (tmp_path / "c" / "program.json").write_text(json.dumps(document))
+    code, err = run_main(["verify", tmp_path / "c"], capsys)
+    assert code == 2 and err.endswith("program.npz: cannot read arrays (it holds Python objects, not plain arrays); the file is damaged, write it again\n")

@@ -50,7 +50,7 @@ FORMAT = "snnmap-lidar-dataset"
 VERSION = 1
 MANIFEST = "manifest.json"
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]*")
-_FIX = "regenerate the dataset with snnmap.data.generate_dataset (or restore the file)"
+_FIX = "restore the file or regenerate the dataset with 'snnmap data generate -o DIR --overwrite'"
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,9 +162,9 @@ def _entry(seq: Sequence, data: bytes) -> dict:
 def _staging(out_dir: Path, overwrite: bool) -> Iterator[Path]:
     """A temporary folder beside ``out_dir``, renamed to it when the block succeeds."""
     if out_dir.exists() and not out_dir.is_dir():
-        raise SnnmapError(f"{out_dir} is a file, not a folder; choose another output folder")
+        raise SnnmapError(f"{out_dir} is a file, not a folder; choose another -o DIR")
     if out_dir.is_dir() and any(out_dir.iterdir()) and not overwrite:
-        raise SnnmapError(f"{out_dir} already exists and is not empty; choose a new folder or pass overwrite=True")
+        raise SnnmapError(f"{out_dir} already exists and is not empty; choose a new -o DIR or pass --overwrite")
     tmp = staging_dir(out_dir)
     try:
         yield tmp
@@ -238,11 +238,13 @@ def save_dataset(dataset: Dataset, out_dir: str | os.PathLike, overwrite: bool =
 
 
 def _read_manifest(root: Path) -> dict:
+    if root.exists() and not root.is_dir():
+        raise SnnmapError(f"{root} is a file, not a dataset folder; pass the folder that 'snnmap data generate -o DIR' wrote")
     if not root.is_dir():
-        raise SnnmapError(f"dataset folder {root} does not exist; create one with snnmap.data.generate_dataset")
+        raise SnnmapError(f"dataset folder {root} does not exist; create one with 'snnmap data generate -o {root}'")
     path = root / MANIFEST
     if not path.is_file():
-        raise SnnmapError(f"{root} has no {MANIFEST}, so it is not an snnmap dataset folder; point at the folder generate_dataset wrote")
+        raise SnnmapError(f"{root} has no {MANIFEST}, so it is not an snnmap dataset folder; pass the folder that 'snnmap data generate -o DIR' wrote")
     try:
         manifest = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from snnmap.errors import SnnmapError
 from snnmap.frontends.torch_fx import FrontendError, from_torch
 from snnmap.ir.graph import Graph
 
@@ -16,6 +17,9 @@ def load_graph(path: str | os.PathLike, *, trust_pickle: bool = False, dt: float
     an snnmap model file (``.pt``) through the torch.fx frontend."""
     if Path(path).suffix.lower() == ".nir":
         from snnmap.frontends.nir import read_nir
+
+        if Path(path).is_dir():
+            raise SnnmapError(f"{path}: is a directory, not a NIR file; pass the path of a .nir file (write one with 'snnmap export')")
 
         return read_nir(path, dt=dt, discretisation=discretisation)
     from snnmap.modelfile import load_model
