@@ -119,7 +119,8 @@ def test_ctrl_c_while_torch_imports_is_an_interrupt_not_a_traceback(model_file):
 @pytest.mark.parametrize("delay", [0.1, 0.4, 1.5])
 def test_sigint_during_compile_exits_130_with_one_line(model_file, tmp_path, delay):
     script = Path(sys.executable).with_name("snnmap")
-    process = subprocess.Popen([str(script), "compile", str(model_file), "--target", "generic-core", "-o", str(tmp_path / "out")],
+    args = ["compile", str(model_file), "--target", "generic-core", "--calibration-frames", "400", "-o", str(tmp_path / "out")]  # long
+    process = subprocess.Popen([str(script), *args],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     time.sleep(delay)
     process.send_signal(signal.SIGINT)
