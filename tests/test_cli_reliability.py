@@ -116,12 +116,23 @@ def test_ctrl_c_while_torch_imports_is_an_interrupt_not_a_traceback(model_file):
     assert (result.returncode, result.stderr) == (130, "snnmap: interrupted\n")
 
 
-@pytest.mark.parametrize("delay", [0.1, 0.4, 1.5])
+def _wait_for_torch(process: subprocess.Popen) -> None:
+    """Return once the process has started loading torch's shared library (so snnmap's main runs)."""
+    maps = Path(f"/proc/{process.pid}/maps")
+    deadline = time.monotonic() + 60
+    while "libtorch" not in maps.read_text():
+        assert process.poll() is None and time.monotonic() < deadline
+        time.sleep(0.005)
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs /proc to see when torch loads")
+@pytest.mark.parametrize("delay", [0.0, 0.3, 1.0])
 def test_sigint_during_compile_exits_130_with_one_line(model_file, tmp_path, delay):
+    """SIGINT as torch starts to load, and a little later (torch import, then compiling)."""
     script = Path(sys.executable).with_name("snnmap")
     args = ["compile", str(model_file), "--target", "generic-core", "--calibration-frames", "400", "-o", str(tmp_path / "out")]  # long
-    process = subprocess.Popen([str(script), *args],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    process = subprocess.Popen([str(script), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    _wait_for_torch(process)
     time.sleep(delay)
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=120)
