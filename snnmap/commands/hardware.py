@@ -5,14 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from snnmap.commands.args import add_model_arguments, graph_from_args, positive
+from snnmap.commands.args import add_model_arguments, graph_from_args, positive, seed
 
 
-def _frames(args: argparse.Namespace, shapes: dict, frames: int, batch: int, seed: int) -> dict:
+def _frames(args: argparse.Namespace, shapes: dict, frames: int, batch: int, seed: int, flag: str) -> dict:
+    """Generated frames, or those of ``--input``; ``flag`` is the option that set ``frames``."""
     from snnmap.inputs import generated_inputs, read_inputs
 
     if args.input:
-        return read_inputs(args.input, shapes, frames)
+        return read_inputs(args.input, shapes, frames, flag)
     return generated_inputs(shapes, frames, batch, seed)
 
 
@@ -29,8 +30,8 @@ def cmd_compile(args: argparse.Namespace) -> int:
 
     graph = graph_from_args(args)
     shapes = {name: graph.nodes[name].shape for name in graph.input_names}
-    calibration = _frames(args, shapes, args.calibration_frames, 4 if not args.input else 1, args.seed)
-    evaluation = _frames(args, shapes, args.calibration_frames, 1, args.seed + 1) if not args.input else calibration
+    calibration = _frames(args, shapes, args.calibration_frames, 4 if not args.input else 1, args.seed, "--calibration-frames")
+    evaluation = _frames(args, shapes, args.calibration_frames, 1, args.seed + 1, "--calibration-frames") if not args.input else calibration
     outdir = Path(args.output or f"{Path(args.model).stem}-{Path(args.target).stem}")
     report = compile_to_dir(graph, args.target, calibration, evaluation, outdir, seed=args.seed)
     print(compile_summary(report))
@@ -41,7 +42,7 @@ def cmd_compile(args: argparse.Namespace) -> int:
 def cmd_verify(args: argparse.Namespace) -> int:
     from snnmap.outputs import verify_dir
 
-    verdict = verify_dir(args.outdir, lambda shapes: _frames(args, shapes, args.frames, 1, args.seed))
+    verdict = verify_dir(args.outdir, lambda shapes: _frames(args, shapes, args.frames, 1, args.seed, "--frames"))
     print(verdict.line())
     return 0 if verdict.exact else 1
 
@@ -83,7 +84,7 @@ def register(sub) -> None:
     comp.add_argument("-o", "--output", metavar="OUTDIR", help="output folder (default MODEL-TARGET)")
     comp.add_argument("--calibration-frames", type=positive, default=32, metavar="N", help="generated frames to calibrate on (default 32, 4 drives)")
     comp.add_argument("--input", metavar="FILE", help="calibrate on these frames (a frames .npz or a dataset folder) instead")
-    comp.add_argument("--seed", type=int, default=0, help="seed of the generated frames and the placement (default 0)")
+    comp.add_argument("--seed", type=seed, default=0, help="seed of the generated frames and the placement (default 0)")
     comp.set_defaults(run=cmd_compile)
 
     ver = sub.add_parser("verify", help="check the simulator against the PyTorch integer reference, bit for bit",
@@ -91,7 +92,7 @@ def register(sub) -> None:
                                      "same inputs; print 'bit-exact: yes' or 'bit-exact: no' with the first difference (exit 1).")
     ver.add_argument("outdir", metavar="OUTDIR", help="a folder written by 'snnmap compile'")
     ver.add_argument("--frames", type=positive, default=50, metavar="N", help="timesteps to run (default 50)")
-    ver.add_argument("--seed", type=int, default=0, help="seed of the generated frames (default 0)")
+    ver.add_argument("--seed", type=seed, default=0, help="seed of the generated frames (default 0)")
     ver.add_argument("--input", metavar="FILE", help="frames .npz or dataset folder instead of generated frames")
     ver.set_defaults(run=cmd_verify)
 
