@@ -55,12 +55,12 @@ class Compiled:
 
 def input_encodings(graph: Graph, calibration: Mapping[str, np.ndarray], max_events: int = 1) -> dict[str, Encoding]:
     """Each input's encoding: as the model declares it (``graph.metadata["input_encodings"]``),
-    else "spikes" when all its calibration values are event counts the target takes (0 or 1,
-    or whole numbers 0..``max_events``) and "dense" otherwise."""
+    else "spikes" when all its calibration values are event counts the target takes (0 or 1;
+    whole numbers >= 0 where ``max_events`` > 1, the chip clipping any above it) and "dense" otherwise."""
     declared = dict(graph.metadata.get("input_encodings", {}))
 
     def events(values: np.ndarray) -> bool:
-        return bool(np.all((values >= 0) & (values <= max_events) & (values == np.round(values))))
+        return bool(np.all((values >= 0) & (values <= (1 if max_events == 1 else np.inf)) & (values == np.round(values))))
 
     return {name: declared.get(name) or ("spikes" if events(np.asarray(calibration[name])) else "dense") for name in graph.input_names}
 

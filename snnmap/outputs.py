@@ -69,8 +69,16 @@ def compile_to_dir(graph: Graph, target_name: str, calibration: Mapping[str, np.
     return report
 
 
-def verify_dir(outdir: str | Path, make_inputs: Callable[[dict], dict]):
-    """Run simulator and reference of a compiled folder on ``make_inputs(input shapes)``."""
+def _vendor_simulators() -> dict[str, Callable]:
+    """``--against`` choices beyond snnmap's own reference: name -> run(qgraph, inputs) -> IntegerRun."""
+    from snnmap.chips.xylo import xylosim_run
+
+    return {"xylosim": xylosim_run}
+
+
+def verify_dir(outdir: str | Path, make_inputs: Callable[[dict], dict], against: str = "reference"):
+    """Run a compiled folder's program on the event simulator and on ``against`` (snnmap's
+    integer reference, or a vendor simulator such as XyloSim) with ``make_inputs(input shapes)``."""
     from snnmap.compilers.program import load_program
     from snnmap.compilers.qgraph import load_qgraph
     from snnmap.reference import run_reference
@@ -81,9 +89,9 @@ def verify_dir(outdir: str | Path, make_inputs: Callable[[dict], dict]):
     program = load_program(outdir)
     qgraph = load_qgraph(outdir / "qgraph")
     inputs = make_inputs({port.name: port.shape for port in program.inputs})
-    trace = simulate(program, inputs)
-    reference = run_reference(qgraph, inputs)
-    return compare(trace, reference, [pop.name for pop in program.populations])
+    run = run_reference if against == "reference" else _vendor_simulators()[against]
+    expected = run(qgraph, inputs)
+    return compare(simulate(program, inputs), expected, [pop.name for pop in program.populations], against)
 
 
 def render_report(outdir: str | Path, fmt: str) -> str:

@@ -31,6 +31,7 @@ class Verdict:
     neurons: int  # neuron-steps compared (neurons x steps x batch)
     spikes: int  # spikes emitted by the reference
     mismatch: Mismatch | None
+    against: str = "reference"  # what the simulator was compared with: snnmap's integer reference or a vendor simulator
 
     def line(self) -> str:
         head = f"bit-exact: {'yes' if self.exact else 'no'} ({self.spikes:,} spikes and {self.neurons:,} neuron-steps compared over {self.steps} timesteps x {self.batch} samples)"
@@ -38,10 +39,10 @@ class Verdict:
             return head
         m = self.mismatch
         where = {"spike": f"timestep {m.timestep}", "readout": f"timestep {m.timestep} readout membrane"}.get(m.what, f"final {m.what}")
-        return f"{head}\nfirst mismatch: {where}, sample {m.sample}, layer {m.layer}, neuron {m.neuron}: simulator {m.simulator}, reference {m.reference}"
+        return f"{head}\nfirst mismatch: {where}, sample {m.sample}, layer {m.layer}, neuron {m.neuron}: simulator {m.simulator}, {self.against} {m.reference}"
 
 
-def compare(trace: Trace, reference: IntegerRun, layers: list[str]) -> Verdict:
+def compare(trace: Trace, reference: IntegerRun, layers: list[str], against: str = "reference") -> Verdict:
     """Compare spikes (and readout membranes) at every step, then final membranes and CUBA
     currents; report the earliest difference (earliest timestep, then layer order, then neuron)."""
     first: Mismatch | None = None
@@ -64,4 +65,4 @@ def compare(trace: Trace, reference: IntegerRun, layers: list[str]) -> Verdict:
                 first = Mismatch("final", b, layer, tuple(neuron), what, int(ours_final[layer][(b, *neuron)]), int(theirs_final[layer][(b, *neuron)]))
     neurons = sum(reference.spikes[layer][0, 0].size for layer in layers) * steps * batch
     spikes = int(sum(int(reference.spikes[layer].sum()) for layer in layers))
-    return Verdict(first is None, steps, batch, neurons, spikes, first)
+    return Verdict(first is None, steps, batch, neurons, spikes, first, against)

@@ -434,7 +434,9 @@ def _bad_files(tmp_path, rng):
                                           edges + [("fc", "rec"), ("rec", "fc")]), "cycle through (fc -> rec|rec -> fc).*feedback edge into a neuron; this cycle has none"
     yield "v_leak", write_raw(tmp_path / "vl.nir", {**nodes, "lif": lif((4,), v_leak=np.full(4, 0.2)), "fc2": nodes["fc"]},
                               edges + [("input", "fc2"), ("fc2", "lif")]), "'lif'.*v_leak.*not fed by one layer"
-    yield "euler alpha < 0", write_raw(tmp_path / "dt.nir", {**nodes, "lif": lif((4,), tau=5e-5)}, edges), "'lif'.*outside \\[0, 1\\]"
+    yield "euler alpha < 0", write_raw(tmp_path / "dt.nir", {**nodes, "lif": lif((4,), tau=5e-5)}, edges), "'lif'.*outside \\[0, 1\\].*smaller --dt"
+    yield "NaN tau", write_raw(tmp_path / "nan.nir", {**nodes, "lif": lif((4,), tau=np.nan)}, edges), "'lif' \\(LIF\\): tau = nan is not a positive time constant"
+    yield "negative tau", write_raw(tmp_path / "neg.nir", {**nodes, "lif": lif((4,), tau=-1e-3)}, edges), "tau = -0.001 is not a positive time constant"
     cuba = {"type": "CubaLIF", "tau_syn": np.full(4, 5e-5), "tau_mem": np.full(4, 1e-3), "r": np.ones(4), "v_leak": np.zeros(4), "v_threshold": np.ones(4)}
     leaky_cuba = {**cuba, "tau_syn": np.full(4, 5e-4), "v_leak": np.full(4, 0.1)}
     yield "v_leak through a current", write_raw(tmp_path / "cl.nir", {**nodes, "lif": leaky_cuba}, edges), "'lif' \\(CubaLIF\\): v_leak .*synaptic current"
@@ -449,7 +451,7 @@ def test_every_bad_file_is_one_line_naming_the_problem(tmp_path, rng):
         with pytest.raises(NIRError, match=message) as caught:
             read_nir(path)
         assert "\n" not in str(caught.value), label
-    assert len(cases) == 18
+    assert len(cases) == 20
 
 
 def test_export_command_and_cli_errors(tmp_path, capsys, lidar_graph):

@@ -13,7 +13,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
 from conftest import assert_bit_exact, examples
@@ -103,6 +103,8 @@ def test_random_xylo_networks_match_xylosim_step_by_step(shape):
     np.testing.assert_array_equal(ref.current["hidden"][0], chip.hidden_current[-1], err_msg="hidden currents")
     np.testing.assert_array_equal(ref.membrane["output"][0], chip.output_membrane[-1], err_msg="output membranes")
     np.testing.assert_array_equal(ref.current["output"][0], chip.output_current[-1], err_msg="output currents")
+    event("some register saturated" if sum(ref.saturated.values()) else "no register saturated")  # --hypothesis-show-statistics
+    event("outputs spiked" if chip.output_spikes.any() else "outputs silent")
 
 
 def test_a_plain_lif_is_refused_where_every_input_passes_a_leaking_current(rng):
@@ -119,3 +121,62 @@ def test_a_conv_is_refused_on_linear_only_neurons(rng):
     graph = Graph(nodes, [Edge("x", "conv"), Edge("conv", "lif"), Edge("lif", "y")])
     with pytest.raises(SnnmapError, match="layer 'conv' is a convolution; .*Linear"):
         compile_graph(graph, xylo_like_target(), {"x": np.ones((4, 1, 1, 4, 4), np.float32)})
+
+
+def _xylo_target_file(path):
+    """generic-core's file with Xylo's neuron options written into its [neuron] table."""
+    import re
+
+    from importlib import resources
+
+    text = resources.files("snnmap.hw_models.targets").joinpath("generic-core.toml").read_text()
+    text = re.sub(r"\nneuron\.[a-z_]+ = .*", "", text)  # their citations describe generic-core's values
+    toml = {k: (f'"{v}"' if isinstance(v, str) else str(v).lower()) for k, v in XYLO_NEURON.items()}
+    for key, value in toml.items():
+        text, count = re.subn(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+        assert count == 1, key
+    path.write_text(text.replace('name = "generic-core"', 'name = "xylo-like"'))
+    return path
+
+
+def test_verify_against_xylosim_through_the_cli(tmp_path, rng, capsys):
+    from snnmap.cli import main
+    from snnmap.frontends.nir_export import write_nir
+
+    write_nir(xylo_network(rng, 12, 40, 4, True, True), tmp_path / "net.nir")
+    np.savez(tmp_path / "events.npz", x=rng.integers(0, 20, (60, 2, 12)).astype(np.float32))
+    target = _xylo_target_file(tmp_path / "xylo-like.toml")
+    assert main(["compile", str(tmp_path / "net.nir"), "--target", str(target), "--input", str(tmp_path / "events.npz"), "-o", str(tmp_path / "out")]) == 0
+    capsys.readouterr()
+    assert main(["verify", str(tmp_path / "out"), "--against", "xylosim", "--input", str(tmp_path / "events.npz"), "--frames", "60"]) == 0
+    line = capsys.readouterr().out
+    assert line.startswith("bit-exact: yes") and "over 60 timesteps x 2 samples" in line and not line.startswith("bit-exact: yes (0 spikes")
+
+
+def test_a_spec_that_is_not_xylos_is_caught_by_xylosim(rng):
+    """The same network under snnmap's default current order (leak, then add) disagrees with the chip."""
+    from snnmap.chips.xylo import xylosim_run
+    from snnmap.sim import simulate
+    from snnmap.verify import compare
+
+    graph = xylo_network(rng, 8, 24, 3, True, False)
+    base = xylo_like_target()
+    wrong = dataclasses.replace(base, neuron=dataclasses.replace(base.neuron, current_update="leak_then_add"))
+    calibration = {"x": rng.integers(0, 6, (40, 2, 8)).astype(np.float32)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QuantizationWarning)
+        compiled = compile_graph(graph, wrong, calibration)
+    events = {"x": rng.integers(0, 20, (40, 1, 8)).astype(np.float32)}
+    verdict = compare(simulate(compiled.program, events), xylosim_run(compiled.qgraph, events), list(compiled.qgraph.populations), "xylosim")
+    assert not verdict.exact and "xylosim" in verdict.line().splitlines()[1]
+
+
+def test_a_missing_xylosim_is_one_line_saying_how_to_install_it(monkeypatch, rng):
+    import sys
+
+    from snnmap.chips.xylo import run_xylosim
+
+    compiled = _compile(xylo_network(rng, 4, 8, 2, False, False), rng, 4)
+    monkeypatch.setitem(sys.modules, "xylosim.v2", None)
+    with pytest.raises(SnnmapError, match=r"xylosim is not installed; pip install 'snnmap\[xylo\]'"):
+        run_xylosim(xylo_configuration(compiled.qgraph), np.zeros((3, 4), np.int64))

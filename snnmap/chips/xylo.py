@@ -20,7 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from snnmap.compilers.qgraph import QGraph
+from snnmap.encoding import check_inputs, quantize_input
 from snnmap.errors import SnnmapError
+from snnmap.reference import IntegerRun
 
 INSTALL = "pip install 'snnmap[xylo]' (or pip install xylosim==0.1.3; it builds with a C++ compiler)"
 
@@ -135,3 +137,23 @@ def run_xylosim(config: XyloConfiguration, raster: np.ndarray) -> XyloRecord:
     return XyloRecord(np.asarray(layer.rec_recurrent_spikes, np.int64).reshape(-1, hidden), output_spikes,
                       per_step(layer.rec_v_mem, hidden), per_step(layer.rec_i_syn, hidden),
                       per_step(layer.rec_v_mem_out, outputs), per_step(layer.rec_i_syn_out, outputs))
+
+
+def xylosim_run(qgraph: QGraph, inputs: dict[str, np.ndarray]) -> IntegerRun:
+    """Run ``qgraph`` on XyloSim, one sample at a time from zero state, as an :class:`IntegerRun`
+    (spike counts of every step, final membranes and currents) to compare with snnmap's simulator."""
+    check_inputs(qgraph.inputs, inputs, qgraph.spec.max_input_events)
+    config = xylo_configuration(qgraph)
+    (port,) = qgraph.inputs.values()
+    events = quantize_input(port, np.asarray(inputs[port.name]), qgraph.spec.max_input_events)
+    steps, batch = events.shape[:2]
+    records = [run_xylosim(config, events[:, b].reshape(steps, -1)) for b in range(batch)]
+    spikes, membrane, current = {}, {}, {}
+    pools = [(name, first, "hidden") for name, first in config.hidden] + [(config.output, 0, "output")]
+    for name, first, pool in pools:
+        shape = qgraph.populations[name].shape
+        cut = lambda a: a[..., first:first + int(np.prod(shape))]  # noqa: E731
+        spikes[name] = np.stack([cut(getattr(r, f"{pool}_spikes")) for r in records], axis=1).reshape(steps, batch, *shape).astype(qgraph.spec.spike_dtype)
+        membrane[name] = np.stack([cut(getattr(r, f"{pool}_membrane")[-1]) for r in records]).reshape(batch, *shape)
+        current[name] = np.stack([cut(getattr(r, f"{pool}_current")[-1]) for r in records]).reshape(batch, *shape)
+    return IntegerRun(spikes, membrane, {name: 0 for name in spikes}, {}, current)

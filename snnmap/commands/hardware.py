@@ -42,7 +42,7 @@ def cmd_compile(args: argparse.Namespace) -> int:
 def cmd_verify(args: argparse.Namespace) -> int:
     from snnmap.outputs import verify_dir
 
-    verdict = verify_dir(args.outdir, lambda shapes: _frames(args, shapes, args.frames, 1, args.seed, "--frames"))
+    verdict = verify_dir(args.outdir, lambda shapes: _frames(args, shapes, args.frames, 1, args.seed, "--frames"), args.against)
     print(verdict.line())
     return 0 if verdict.exact else 1
 
@@ -94,6 +94,9 @@ def register(sub) -> None:
     ver.add_argument("--frames", type=positive, default=50, metavar="N", help="timesteps to run (default 50)")
     ver.add_argument("--seed", type=seed, default=0, help="seed of the generated frames (default 0)")
     ver.add_argument("--input", metavar="FILE", help="frames .npz or dataset folder instead of generated frames")
+    ver.add_argument("--against", choices=("reference", "xylosim"), default="reference",
+                     help="what to compare the simulator with: snnmap's PyTorch integer reference (default) or SynSense's "
+                          "XyloSim for a network compiled for Xylo's neurons (needs the xylo extra)")
     ver.set_defaults(run=cmd_verify)
 
     demo = sub.add_parser("demo", help="compile, verify and report the bundled LidarSNN in one go",

@@ -278,9 +278,13 @@ def _convert(data: Any, dt: float | None, discretisation: str | None, where: str
         raise NIRError(f"{where}: the top node is {kind}, not a NIRGraph")
     info = _snnmap_record(data.get("metadata") or {}, where)
     recorded = (info.get("dt"), info.get("discretisation"))
+    given_dt = dt
     dt = float(recorded[0] if dt is None and recorded[0] is not None else DEFAULT_DT if dt is None else dt)
     discretisation = discretisation or recorded[1] or "euler"
     check_time(dt, discretisation)
+    if recorded[0] is None and given_dt is None:
+        warnings.warn(f"{where} records no time step; assuming dt={dt:g} s ({discretisation}); pass --dt (and --discretisation) "
+                      "with the step the network was trained at, or every leak is wrong", stacklevel=3)
     if recorded[0] is not None and (float(recorded[0]), recorded[1]) != (dt, discretisation):
         warnings.warn(f"{where} was exported by snnmap with dt={float(recorded[0]):g} ({recorded[1]}); reading it with "
                       f"dt={dt:g} ({discretisation}) changes every leak", stacklevel=3)
@@ -445,7 +449,8 @@ class _Builder:
                 shape = _shape(node.get("shape"))
                 if shape is None:
                     raise NIRError(f"node {name!r} (Input) declares no shape")
-                if len(shape) > 1 and shape[0] == 1 and {RANK_OF_INPUT.get(self.kind(c)) for c in self.dst(name)} - {None} == {len(shape) - 1}:
+                ranks = {RANK_OF_INPUT.get(self.kind(c)) for c in self.dst(name)} - {None}
+                while len(ranks) == 1 and len(shape) > min(ranks) and shape[0] == 1:  # batch (and time) dims, as Rockpool writes [1, 1, N]
                     shape = shape[1:]
                 rank[name], lifted[name] = len(shape), len(shape) == 2 and self._reaches_conv1d(name)
                 return ir.Input((shape[0], 1, shape[1]) if lifted[name] else shape)
@@ -546,17 +551,25 @@ class _Builder:
         def p(field: str, default=None) -> np.ndarray:
             return self._param(name, node, field, shape, lifted, default)
 
+        def tau(field: str) -> np.ndarray:
+            value = p(field)
+            if not np.all(value > 0):  # NaN fails too; inf (no leak) passes
+                bad = value[~(value > 0)].ravel()[0]
+                raise NIRError(f"node {name!r} ({kind}): {field} = {bad:g} is not a positive time constant; "
+                               f"the file is damaged or wrong, write it again with {field} > 0 (in seconds)")
+            return value
+
         zeros, ones = np.zeros(shape), np.ones(shape)
         leak = alpha_syn = zeros
         if kind in ("LIF", "LI"):
-            alpha, leak = alpha_of(p("tau"), self.dt, self.discretisation), p("v_leak", 0.0)
+            alpha, leak = alpha_of(tau("tau"), self.dt, self.discretisation), p("v_leak", 0.0)
             gain = (1 - alpha) * p("r")
         elif kind in ("IF", "I"):
             alpha, gain = ones, self.dt * p("r")
         elif kind in ("CubaLIF", "CubaLI"):
-            alpha_syn = alpha_of(p("tau_syn"), self.dt, self.discretisation)
+            alpha_syn = alpha_of(tau("tau_syn"), self.dt, self.discretisation)
             alpha_syn = np.where(np.abs(alpha_syn) <= 1e-6, 0.0, alpha_syn)
-            alpha, leak = alpha_of(p("tau_mem"), self.dt, self.discretisation), p("v_leak", 0.0)
+            alpha, leak = alpha_of(tau("tau_mem"), self.dt, self.discretisation), p("v_leak", 0.0)
             gain = (1 - alpha) * p("r") * (1 - alpha_syn) * p("w_in", 1.0)
         else:
             alpha, gain = zeros, ones
@@ -573,7 +586,7 @@ class _Builder:
         for what, a in (("alpha", alpha), ("alpha_syn", alpha_syn)):
             if not np.all((a >= 0) & (a <= 1)):
                 raise NIRError(f"node {name!r} ({kind}): its time constant gives {what} {a.min():.3g}..{a.max():.3g}, outside [0, 1], "
-                               f"with dt={self.dt:g} ({self.discretisation}); pass a smaller dt or the exact discretisation")
+                               f"with dt={self.dt:g} ({self.discretisation}); pass a smaller --dt or --discretisation exact")
         if kind in READOUTS:
             return ir.LI(_compact(alpha), _compact(gain), _compact(alpha_syn)), drive
         threshold = p("threshold") if kind == "Threshold" else p("v_threshold")
@@ -614,7 +627,9 @@ class _Builder:
         field, actual = {"Output": ("shape", actual), "Flatten": ("input_type", actual),
                          "Conv2d": ("input_shape", actual[1:]), "Conv1d": ("input_shape", actual[1:])}.get(kind, (None, ()))
         declared = _shape(node.get(field)) if field else None
-        if declared is not None and declared not in (actual, (1, *actual)):
+        while declared is not None and len(declared) > len(actual) and declared[0] == 1:  # leading batch/time dims ([1, 1, N] from Rockpool)
+            declared = declared[1:]
+        if declared is not None and declared != actual:
             raise NIRError(f"node {name!r} ({kind}): the file declares {field} {list(declared)}, but its input has shape {list(actual)}")
 
     def _merge_concats(self) -> None:
