@@ -361,3 +361,26 @@ def test_a_weak_projection_beside_a_strong_one_compiles_with_its_own_exponent(ca
     _, ref = assert_bit_exact(compiled.program, compiled.qgraph, fresh)
     layer = next(p.dst for p in compiled.qgraph.projections if p.name == weak)
     assert 0 < ref.spikes[layer].mean() < 1, "the layer the weak projection feeds should fire, but not always"
+
+
+def test_a_delay_1_target_pipelines_its_layers_within_a_step(rng):
+    """Delay 0: a step is the sum over layers of the busiest core. Delay 1: the layers overlap,
+    so the step is the core with the most work over all layers (one tile here: no hops)."""
+    graph = _dyadic_recurrent_graph(rng)
+    base = tiny_target(8, 4000)
+    one_tile = dataclasses.replace(base, chip=dataclasses.replace(base.chip, cores_per_chip=16, cores_per_tile=16, mesh_rows=1, mesh_cols=1, max_chips=1))
+    x = {"x": (rng.random((10, 1, 2, 5, 5)) < 0.5).astype(np.float32)}
+    latency = {}
+    for delay in (0, 1):
+        target = dataclasses.replace(one_tile, neuron=dataclasses.replace(one_tile.neuron, synaptic_delay=delay))
+        compiled = compile_graph(graph, target, x)
+        assert compiled.program.cores > 2
+        trace = simulate(compiled.program, x)
+        barrier = target.timing.cycles(target.timing.barrier_ns(1))
+        busiest = trace.counters["cycles"].max(axis=2)  # each core's work over all its waves
+        if delay:
+            np.testing.assert_allclose(trace.latency_cycles, busiest + barrier)
+        else:
+            assert np.all(trace.latency_cycles >= busiest + barrier) and np.any(trace.latency_cycles > busiest + barrier)
+        latency[delay] = trace.latency_cycles.mean()
+    assert latency[1] < latency[0]

@@ -9,6 +9,7 @@ XyloSim 0.1.3 on the same integer configuration.
 """
 
 import dataclasses
+import importlib.util
 import warnings
 
 import numpy as np
@@ -30,9 +31,10 @@ XYLO_NEURON = dict(
     overflow="saturate", threshold_compare=">=", reset="subtract", max_spikes_per_step=31, output_max_spikes_per_step=1,
     synaptic_delay=1, per_channel_weight_scales=True, synaptic_current=True, current_required=True,
     current_update="add_then_leak", bias_target="membrane", membrane_saturation="per_term",
-    accumulation="saturate_per_event", max_input_events=15, weight_exponent="population",
+    accumulation="saturate_per_event", max_input_events=15, weight_exponent="projection",
 )
-"""Xylo Audio 2 as TARGETS.md and XyloSim 0.1.3 define it (weight shift per layer until memories are data)."""
+"""Xylo Audio 2 as TARGETS.md and XyloSim 0.1.3 define it. A weight shift per projection is Xylo's
+shift per weight memory for these networks, which have one projection per memory."""
 
 
 def xylo_like_target():
@@ -67,31 +69,45 @@ def _compile(graph, rng, n_in, steps=40):
 
 
 network_shapes = st.tuples(st.integers(1, 16), st.integers(1, 48), st.integers(1, 8), st.booleans(), st.booleans(), st.integers(0, 2**31))
+needs_xylosim = pytest.mark.skipif(importlib.util.find_spec("xylosim") is None, reason="xylosim is not installed (pip install 'snnmap[xylo]')")
+
+
+def _random_compiled(shape):
+    """A random Xylo-shaped network compiled for Xylo's neurons and its generator, or None
+    where the quantizer correctly refuses it (a projection too weak even at weight exponent 0)."""
+    n_in, n_hidden, n_out, recurrent, bias, seed = shape
+    rng = np.random.default_rng(seed)
+    try:
+        compiled = _compile(xylo_network(rng, n_in, n_hidden, n_out, recurrent, bias), rng, n_in)
+    except SnnmapError as exc:
+        assert "quantizes to all zeros" in str(exc), exc
+        event("refused: quantizes to all zeros")
+        return None, rng
+    return compiled, rng
 
 
 @settings(max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(shape=network_shapes)
 def test_random_xylo_networks_are_bit_exact_between_simulator_and_reference(shape):
-    n_in, n_hidden, n_out, recurrent, bias, seed = shape
-    rng = np.random.default_rng(seed)
-    compiled = _compile(xylo_network(rng, n_in, n_hidden, n_out, recurrent, bias), rng, n_in)
-    events = {"x": rng.integers(0, 20, (50, 2, n_in)).astype(np.float32)}  # above 15 the chip clips
+    compiled, rng = _random_compiled(shape)
+    if compiled is None:
+        return
+    events = {"x": rng.integers(0, 20, (50, 2, shape[0])).astype(np.float32)}  # above 15 the chip clips
     _, ref = assert_bit_exact(compiled.program, compiled.qgraph, events)
     assert ref.spikes["hidden"].max() <= 31 and ref.spikes["output"].max() <= 1
 
 
-xylosim = pytest.importorskip("xylosim", reason="xylosim is not installed (pip install 'snnmap[xylo]')")
-
-
+@needs_xylosim
 @settings(max_examples=examples(200), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(shape=network_shapes)
 def test_random_xylo_networks_match_xylosim_step_by_step(shape):
     from snnmap.chips.xylo import run_xylosim
     from snnmap.reference import run_reference
 
-    n_in, n_hidden, n_out, recurrent, bias, seed = shape
-    rng = np.random.default_rng(seed)
-    compiled = _compile(xylo_network(rng, n_in, n_hidden, n_out, recurrent, bias), rng, n_in)
+    compiled, rng = _random_compiled(shape)
+    if compiled is None:
+        return
+    n_in = shape[0]
     config = xylo_configuration(compiled.qgraph)
     assume(max(config.shift_in, config.shift_rec, config.shift_out) <= 7)  # Xylo's weight shift registers hold 0..7
     raster = rng.integers(0, 20, (50, n_in))
@@ -139,6 +155,7 @@ def _xylo_target_file(path):
     return path
 
 
+@needs_xylosim
 def test_verify_against_xylosim_through_the_cli(tmp_path, rng, capsys):
     from snnmap.cli import main
     from snnmap.frontends.nir_export import write_nir
@@ -153,6 +170,7 @@ def test_verify_against_xylosim_through_the_cli(tmp_path, rng, capsys):
     assert line.startswith("bit-exact: yes") and "over 60 timesteps x 2 samples" in line and not line.startswith("bit-exact: yes (0 spikes")
 
 
+@needs_xylosim
 def test_a_spec_that_is_not_xylos_is_caught_by_xylosim(rng):
     """The same network under snnmap's default current order (leak, then add) disagrees with the chip."""
     from snnmap.chips.xylo import xylosim_run

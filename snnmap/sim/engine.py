@@ -10,7 +10,10 @@ on the cores of their target neurons. Every operation is counted per core and st
 core's busy time in a wave is ``SOPs*t_sop + updates*t_update + packets*t_packet`` plus
 ``MACs*t_sop``, a wave lasts as long as its busiest core plus its longest route
 (``hops_ew*t_ew + hops_ns*t_ns``), and a timestep is the sum of its waves plus the
-mesh barrier. Input spikes enter the mesh at tile (0, 0) of chip 0.
+mesh barrier. Under synaptic delay 1 the layers of a step do not wait for each other (each
+works on the last step's spikes), so the step is pipelined: it lasts as long as the core
+with the most work over all its waves, plus the longest route, plus the barrier. Input
+spikes enter the mesh at tile (0, 0) of chip 0.
 
 Everything is vectorised over events with numpy (``np.repeat`` to expand CSR rows,
 ``np.bincount`` to accumulate); there is no Python loop per event, neuron or core, except
@@ -189,7 +192,10 @@ class _Machine:
         counters["cycles"] = p.target.timing.cycles(1.0) * (work.sum(axis=0))
         for name in COUNTERS:
             out.counters[name][t] = counters[name]
-        latency_ns = work.max(axis=2).sum(axis=0) + route_ns.sum(axis=0) + self.barrier_ns
+        if p.target.neuron.synaptic_delay:  # pipelined: every layer works on the last step's spikes at once
+            latency_ns = work.sum(axis=0).max(axis=1) + route_ns.max(axis=0) + self.barrier_ns
+        else:
+            latency_ns = work.max(axis=2).sum(axis=0) + route_ns.sum(axis=0) + self.barrier_ns
         out.latency_cycles[t] = p.target.timing.cycles(1.0) * latency_ns
 
 
