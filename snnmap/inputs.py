@@ -3,8 +3,14 @@
 Inputs are ``{input name: [T, B, *shape]}``. A *frames file* is an ``.npz`` with one
 array per model input (``lidar``, ``kinematics`` for the paper's network), shaped
 ``[T, B, *shape]`` or ``[T, *shape]`` (batch 1). A *dataset folder* is what
-``snnmap data generate`` writes (or real recordings converted to it); its sequences
-are read in order and cut to a common length, one sequence per batch entry.
+``snnmap data generate`` writes (or real recordings converted to it). ``compile``
+calibrates on all its sequences cut to one common length, one sequence per batch entry;
+``verify`` checks every frame of every sequence, one sequence at a time
+(:mod:`snnmap.verify_dataset`).
+
+Frame counts: generated frames number ``DEFAULT_FRAMES`` (32) unless ``--frames`` /
+``--calibration-frames`` says otherwise; a frames file is used whole unless the option was
+given, and then it must hold at least that many.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import numpy as np
 from snnmap.errors import SnnmapError
 
 LIDAR_INPUTS = {"lidar": (1, 59, 59), "kinematics": (5,)}
+DEFAULT_FRAMES = 32  # generated frames for compile's calibration and verify, and compile's cut of a dataset
 
 
 def generated_inputs(shapes: Mapping[str, tuple[int, ...]], frames: int, batch: int, seed: int) -> dict[str, np.ndarray]:
@@ -38,8 +45,10 @@ NPY_MAGIC = b"\x93NUMPY"
 
 def read_inputs(path: str | Path, shapes: Mapping[str, tuple[int, ...]], frames: int | None = None,
                 frames_flag: str = "--frames") -> dict[str, np.ndarray]:
-    """Inputs from a frames file or a dataset folder, checked against the network's input shapes;
-    ``frames_flag`` is the option that asked for ``frames`` (named in the error when there are fewer)."""
+    """Inputs from a frames file or a dataset folder, checked against the network's input shapes.
+
+    ``frames`` None: a frames file whole, a dataset's sequences cut to min(DEFAULT_FRAMES, shortest).
+    ``frames`` N: the first N frames, an error naming ``frames_flag`` when there are fewer."""
     path = Path(path)
     if path.is_dir():
         values = _from_dataset(path, frames, frames_flag)
@@ -86,15 +95,20 @@ def _from_frames_file(path: Path) -> dict[str, np.ndarray]:
 
 
 def _from_dataset(path: Path, frames: int | None, frames_flag: str) -> dict[str, np.ndarray]:
+    """Every sequence cut to one length (``frames``, default min(DEFAULT_FRAMES, shortest)),
+    stacked on the batch axis; no sequence is dropped, so ``frames`` may not exceed the shortest."""
     from snnmap.data import load_dataset
 
     dataset = load_dataset(path)
     sequences = [seq.inputs() for seq in dataset]
     if not sequences:
         raise SnnmapError(f"{path}: the dataset lists no sequences; write it again with 'snnmap data generate -o {path} --overwrite'")
-    length = min(lidar.shape[0] for lidar, _ in sequences) if frames is None else frames
-    usable = [s for s in sequences if s[0].shape[0] >= length]
-    if not usable:
+    shortest = min(lidar.shape[0] for lidar, _ in sequences)
+    length = min(DEFAULT_FRAMES, shortest) if frames is None else frames
+    if length > shortest:
         longest = max(s[0].shape[0] for s in sequences)
-        raise SnnmapError(f"{path}: no sequence has {length} frames (the longest has {longest}); pass {frames_flag} {longest} or fewer")
-    return {"lidar": np.stack([s[0][:length] for s in usable], axis=1), "kinematics": np.stack([s[1][:length] for s in usable], axis=1)}
+        if length > longest:
+            raise SnnmapError(f"{path}: no sequence has {length} frames (the longest has {longest}); pass {frames_flag} {longest} or fewer")
+        raise SnnmapError(f"{path}: the shortest of its {len(sequences)} sequences has {shortest} frames, fewer than the {length} "
+                          f"asked for (every sequence is cut to one length); pass {frames_flag} {shortest} or fewer")
+    return {"lidar": np.stack([s[0][:length] for s in sequences], axis=1), "kinematics": np.stack([s[1][:length] for s in sequences], axis=1)}

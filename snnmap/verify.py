@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -21,10 +21,14 @@ class Mismatch:
     what: str
     simulator: int
     reference: int
+    sequence: str | None = None  # the dataset sequence it is in (verified one sequence at a time), else None
 
 
 @dataclass(frozen=True)
 class Verdict:
+    """What was compared and the first difference. A dataset verdict (``sequences`` set) sums
+    per-sequence verdicts: ``steps`` is then the frames of all sequences and ``batch`` 1."""
+
     exact: bool
     steps: int
     batch: int
@@ -32,14 +36,26 @@ class Verdict:
     spikes: int  # spikes emitted by the reference
     mismatch: Mismatch | None
     against: str = "reference"  # what the simulator was compared with: snnmap's integer reference or a vendor simulator
+    sequences: int | None = None  # dataset sequences verified, each from zero state; None for a single run
+    differing: int = 0  # of those, how many differ somewhere
+    cap: int | None = None  # --frames: at most this many frames of each sequence were verified
 
     def line(self) -> str:
-        head = f"bit-exact: {'yes' if self.exact else 'no'} ({self.spikes:,} spikes and {self.neurons:,} neuron-steps compared over {self.steps} timesteps x {self.batch} samples)"
+        """``bit-exact: yes|no (...)`` plus, on a mismatch, a ``first mismatch:`` line."""
+        if self.sequences is None:
+            over = f"{self.steps} timesteps x {self.batch} samples"
+        else:
+            over = f"{self.steps:,} frames in {self.sequences:,} sequence{'s' if self.sequences != 1 else ''}"
+            over += f", at most {self.cap:,} frames each" if self.cap is not None else ""
+        head = f"bit-exact: {'yes' if self.exact else 'no'} ({self.spikes:,} spikes and {self.neurons:,} neuron-steps compared over {over})"
         if self.mismatch is None:
             return head
+        if self.sequences is not None:
+            head += f"; {self.differing:,} of {self.sequences:,} sequences differ"
         m = self.mismatch
         where = {"spike": f"timestep {m.timestep}", "readout": f"timestep {m.timestep} readout membrane"}.get(m.what, f"final {m.what}")
-        return f"{head}\nfirst mismatch: {where}, sample {m.sample}, layer {m.layer}, neuron {m.neuron}: simulator {m.simulator}, {self.against} {m.reference}"
+        place = f"sequence {m.sequence}, {where}" if m.sequence is not None else f"{where}, sample {m.sample}"
+        return f"{head}\nfirst mismatch: {place}, layer {m.layer}, neuron {m.neuron}: simulator {m.simulator}, {self.against} {m.reference}"
 
 
 def compare(trace: Trace, reference: IntegerRun, layers: list[str], against: str = "reference") -> Verdict:
@@ -66,3 +82,17 @@ def compare(trace: Trace, reference: IntegerRun, layers: list[str], against: str
     neurons = sum(reference.spikes[layer][0, 0].size for layer in layers) * steps * batch
     spikes = int(sum(int(reference.spikes[layer].sum()) for layer in layers))
     return Verdict(first is None, steps, batch, neurons, spikes, first, against)
+
+
+def combine(verdicts: list[tuple[str, Verdict]], cap: int | None = None) -> Verdict:
+    """One verdict for sequences verified one at a time (``(name, verdict)`` in dataset order):
+    counts summed, the first mismatch that of the first sequence that differs, named."""
+    if not verdicts:
+        raise ValueError("no verdicts to combine")
+    differing = [(name, v) for name, v in verdicts if not v.exact]
+    first = None
+    if differing:
+        name, v = differing[0]
+        first = replace(v.mismatch, sequence=name)
+    return Verdict(not differing, sum(v.steps * v.batch for _, v in verdicts), 1, sum(v.neurons for _, v in verdicts),
+                   sum(v.spikes for _, v in verdicts), first, verdicts[0][1].against, len(verdicts), len(differing), cap)

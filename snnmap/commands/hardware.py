@@ -3,18 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from snnmap.commands.args import add_model_arguments, graph_from_args, positive, seed
 
 
-def _frames(args: argparse.Namespace, shapes: dict, frames: int, batch: int, seed: int, flag: str) -> dict:
-    """Generated frames, or those of ``--input``; ``flag`` is the option that set ``frames``."""
-    from snnmap.inputs import generated_inputs, read_inputs
+def _frames(args: argparse.Namespace, shapes: dict, frames: int | None, batch: int, seed: int, flag: str) -> dict:
+    """Generated frames (``frames``, default DEFAULT_FRAMES), or those of ``--input`` (whole
+    unless ``frames`` was given); ``flag`` is the option that set ``frames``."""
+    from snnmap.inputs import DEFAULT_FRAMES, generated_inputs, read_inputs
 
     if args.input:
         return read_inputs(args.input, shapes, frames, flag)
-    return generated_inputs(shapes, frames, batch, seed)
+    return generated_inputs(shapes, frames or DEFAULT_FRAMES, batch, seed)
 
 
 def cmd_targets(args: argparse.Namespace) -> int:
@@ -42,6 +44,17 @@ def cmd_compile(args: argparse.Namespace) -> int:
 def cmd_verify(args: argparse.Namespace) -> int:
     from snnmap.outputs import verify_dir
 
+    if args.input and Path(args.input).is_dir():
+        from snnmap.verify_dataset import verify_dataset
+
+        verdict = verify_dataset(args.outdir, args.input, against=args.against, frames=args.frames, sequences=args.sequences,
+                                 workers=args.workers)
+        print(verdict.line())
+        return 0 if verdict.exact else 1
+    if args.sequences is not None:
+        from snnmap.errors import SnnmapError
+
+        raise SnnmapError("--sequences selects sequences of a dataset folder; pass --input DATASET_DIR, or drop --sequences")
     verdict = verify_dir(args.outdir, lambda shapes: _frames(args, shapes, args.frames, 1, args.seed, "--frames"), args.against)
     print(verdict.line())
     return 0 if verdict.exact else 1
@@ -82,7 +95,9 @@ def register(sub) -> None:
     add_model_arguments(comp)
     comp.add_argument("--target", required=True, metavar="TARGET", help="a built-in target name (see 'snnmap targets') or a .toml file")
     comp.add_argument("-o", "--output", metavar="OUTDIR", help="output folder (default MODEL-TARGET)")
-    comp.add_argument("--calibration-frames", type=positive, default=32, metavar="N", help="generated frames to calibrate on (default 32, 4 drives)")
+    comp.add_argument("--calibration-frames", type=positive, metavar="N",
+                      help="frames to calibrate on: generated (default 32, 4 drives), or the first N of --input (default: a frames "
+                           "file whole, a dataset's sequences cut to 32 frames or to the shortest)")
     comp.add_argument("--input", metavar="FILE", help="calibrate on these frames (a frames .npz or a dataset folder) instead")
     comp.add_argument("--seed", type=seed, default=0, help="seed of the generated frames and the placement (default 0)")
     comp.set_defaults(run=cmd_compile)
@@ -91,9 +106,15 @@ def register(sub) -> None:
                          description="Run the compiled program on the event simulator and on the PyTorch integer reference with the "
                                      "same inputs; print 'bit-exact: yes' or 'bit-exact: no' with the first difference (exit 1).")
     ver.add_argument("outdir", metavar="OUTDIR", help="a folder written by 'snnmap compile'")
-    ver.add_argument("--frames", type=positive, default=50, metavar="N", help="timesteps to run (default 50)")
+    ver.add_argument("--frames", type=positive, metavar="N",
+                     help="timesteps to run: generated (default 32), the first N of a frames file (default all), or at most N "
+                          "of each dataset sequence (default all)")
     ver.add_argument("--seed", type=seed, default=0, help="seed of the generated frames (default 0)")
-    ver.add_argument("--input", metavar="FILE", help="frames .npz or dataset folder instead of generated frames")
+    ver.add_argument("--input", metavar="FILE", help="frames .npz or dataset folder instead of generated frames; a dataset is "
+                                                     "verified one sequence at a time, every frame, each from zero state")
+    ver.add_argument("--sequences", type=positive, metavar="N", help="with a dataset --input: only its first N sequences (default all)")
+    ver.add_argument("--workers", type=positive, metavar="N",
+                     help=f"with a dataset --input: processes verifying sequences in parallel (default all cores, here {os.cpu_count()})")
     ver.add_argument("--against", choices=("reference", "xylosim"), default="reference",
                      help="what to compare the simulator with: snnmap's PyTorch integer reference (default) or SynSense's "
                           "XyloSim for a network compiled for Xylo's neurons (needs the xylo extra)")

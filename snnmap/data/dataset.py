@@ -337,19 +337,35 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+def sequence_entries(root: str | os.PathLike) -> list[dict]:
+    """The manifest's sequence entries of a dataset folder, in order (format and version checked,
+    sequence files not read): each has name, configuration, frames, file and sha256."""
+    return list(_read_manifest(Path(root))["sequences"])
+
+
+def grid_size(root: str | os.PathLike) -> int | None:
+    """The spike-image size S the manifest records (None when it records none)."""
+    return (_read_manifest(Path(root)).get("grid") or {}).get("size")
+
+
+def load_sequence(root: str | os.PathLike, entry: dict, size: int | None = None) -> Sequence:
+    """One sequence of a dataset folder from its manifest ``entry``: file present, checksum,
+    arrays validated as :func:`load_dataset` does (``size`` is the grid size S, if known)."""
+    root = Path(root)
+    path = root / str(entry["file"])
+    if not path.is_file():
+        raise SnnmapError(f"sequence file {entry['file']} listed in {MANIFEST} is missing from {root}; {_FIX}")
+    if _sha256(path) != entry["sha256"]:
+        raise SnnmapError(f"sequence file {entry['file']} is corrupt (its sha256 does not match {MANIFEST}); {_FIX}")
+    return read_sequence_file(path, str(entry["name"]), str(entry["configuration"]), int(entry["frames"]), size)
+
+
 def load_dataset(root: str | os.PathLike) -> Dataset:
     """Load and validate a dataset folder (manifest, files, checksums, arrays)."""
     root = Path(root)
     manifest = _read_manifest(root)
     grid = manifest.get("grid") or {}
-    sequences = []
-    for entry in manifest["sequences"]:
-        path = root / str(entry["file"])
-        if not path.is_file():
-            raise SnnmapError(f"sequence file {entry['file']} listed in {MANIFEST} is missing from {root}; {_FIX}")
-        if _sha256(path) != entry["sha256"]:
-            raise SnnmapError(f"sequence file {entry['file']} is corrupt (its sha256 does not match {MANIFEST}); {_FIX}")
-        sequences.append(read_sequence_file(path, str(entry["name"]), str(entry["configuration"]), int(entry["frames"]), grid.get("size")))
+    sequences = [load_sequence(root, entry, grid.get("size")) for entry in manifest["sequences"]]
     return Dataset(
         sequences=tuple(sequences),
         source=str(manifest.get("source", "generated")),

@@ -1,0 +1,158 @@
+"""``snnmap verify OUTDIR --input DATASET``: every frame of every sequence, one sequence at a time.
+
+Each sequence of a dataset folder runs from zero state, batch 1, on the event simulator and on
+the integer reference (or a vendor simulator), and the two are compared as
+:func:`snnmap.verify.compare` does; the per-sequence verdicts are summed by
+:func:`snnmap.verify.combine`, whose first mismatch is that of the first differing sequence in
+dataset order. Nothing is cut or dropped unless asked: ``frames`` caps the frames per sequence
+(shorter sequences are verified whole) and ``sequences`` takes the first N.
+
+Sequences are spread over ``workers`` processes (default ``os.cpu_count()``, never more than
+there are sequences). Each worker loads the program once (its initializer), then reads, checks
+and verifies one sequence file at a time, so memory stays at one program plus one sequence's
+run per worker; the parent holds only the manifest and the verdicts. Workers ignore Ctrl-C
+(the parent handles it and terminates them) and exit on their own when the parent dies.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from snnmap.errors import SnnmapError
+from snnmap.verify import Verdict, combine
+
+_WORKER: dict[str, Any] = {}  # a worker's program, qgraph, comparison function and dataset root
+
+
+def _load(outdir: str, against: str, root: str) -> None:
+    """Fill ``_WORKER`` with what verifying one sequence needs (once per process)."""
+    from snnmap.compilers.program import load_program
+    from snnmap.compilers.qgraph import load_qgraph
+    from snnmap.data.dataset import grid_size
+    from snnmap.outputs import _vendor_simulators
+    from snnmap.reference import run_reference
+
+    program = load_program(outdir)
+    _WORKER.update(program=program, qgraph=load_qgraph(Path(outdir) / "qgraph"), against=against, root=root,
+                   run=run_reference if against == "reference" else _vendor_simulators()[against],
+                   layers=[pop.name for pop in program.populations], size=grid_size(root))
+
+
+def _watch_parent(parent: int) -> None:
+    """Exit this process, quietly, as soon as its parent ``parent`` is gone (it is re-parented)."""
+    while os.getppid() == parent:
+        time.sleep(0.2)
+    os._exit(1)
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Leave when the parent dies, even if it is killed: on Linux the kernel sends SIGTERM at once
+    (prctl PR_SET_PDEATHSIG; the pool creates workers from the main thread, which lives as long as
+    the parent); everywhere a daemon thread polls the parent's id."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # it died before we asked
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+def _init_worker(outdir: str, against: str, root: str, threads: int, parent: int) -> None:
+    """Pool initializer: ignore SIGINT, leave with the parent, ``threads`` torch threads, load the program."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _exit_with_parent(parent)
+    import torch
+
+    torch.set_num_threads(threads)
+    _load(outdir, against, root)
+
+
+def _verify_sequence(task: tuple[int, dict, int | None]) -> tuple[int, str, Verdict]:
+    """``(index, manifest entry, frame cap)`` -> ``(index, sequence name, verdict)``: one sequence
+    from zero state, batch 1, its first ``cap`` frames (all when None)."""
+    from snnmap.data.dataset import load_sequence
+    from snnmap.sim import simulate
+    from snnmap.verify import compare
+
+    index, entry, cap = task
+    w = _WORKER
+    lidar, kinematics = load_sequence(w["root"], entry, w["size"]).inputs()
+    inputs = {"lidar": lidar[:cap, None], "kinematics": kinematics[:cap, None]}
+    verdict = compare(simulate(w["program"], inputs), w["run"](w["qgraph"], inputs), w["layers"], w["against"])
+    return index, str(entry["name"]), verdict
+
+
+def plan(root: str | Path, frames: int | None = None, sequences: int | None = None) -> list[tuple[int, dict, int | None]]:
+    """The tasks of a dataset verification, ``(index, manifest entry, frame cap)``: the first
+    ``sequences`` sequences (all when None), each capped at ``frames`` (whole when None).
+    One-line errors for an empty dataset, a malformed frame count, or asking for more sequences
+    or frames than the dataset has (naming --sequences / --frames)."""
+    from snnmap.data.dataset import sequence_entries
+
+    entries = sequence_entries(root)
+    if not entries:
+        raise SnnmapError(f"{root}: the dataset lists no sequences; write it again with 'snnmap data generate -o {root} --overwrite'")
+    for entry in entries:
+        if not isinstance(entry["frames"], int) or isinstance(entry["frames"], bool) or entry["frames"] <= 0:
+            raise SnnmapError(f"{root}: sequence {entry['name']!r} lists {entry['frames']!r} frames in manifest.json, not a positive "
+                              "integer; restore the file or regenerate the dataset with 'snnmap data generate -o DIR --overwrite'")
+    if sequences is not None and sequences > len(entries):
+        raise SnnmapError(f"{root}: holds {len(entries)} sequences, fewer than the {sequences} asked for; "
+                          f"pass --sequences {len(entries)} or fewer")
+    chosen = entries[:sequences]
+    longest = max(e["frames"] for e in chosen)
+    if frames is not None and frames > longest:
+        raise SnnmapError(f"{root}: no sequence has {frames} frames (the longest has {longest}); pass --frames {longest} or fewer")
+    return [(i, e, frames) for i, e in enumerate(chosen)]
+
+
+def verify_dataset(outdir: str | Path, root: str | Path, *, against: str = "reference", frames: int | None = None,
+                   sequences: int | None = None, workers: int | None = None, progress: bool = True) -> Verdict:
+    """Verify a compiled folder on every frame of every sequence of the dataset folder ``root``
+    (see the module docstring); the verdict counts the frames and sequences checked."""
+    from tqdm import tqdm
+
+    from snnmap.compilers.program import load_program
+    from snnmap.inputs import LIDAR_INPUTS
+    from snnmap.outputs import _existing
+
+    outdir = _existing(outdir)
+    tasks = plan(root, frames, sequences)
+    shapes = {port.name: tuple(port.shape) for port in load_program(outdir).inputs}
+    if shapes != LIDAR_INPUTS:
+        raise SnnmapError(f"{root}: a dataset folder holds LIDAR frames (lidar 1x59x59, kinematics 5), this network takes {shapes}; "
+                          "pass --input FILE.npz with its frames")
+    count = min(workers or os.cpu_count() or 1, len(tasks))
+    total = sum(min(e["frames"], cap or e["frames"]) for _, e, cap in tasks)
+    tasks.sort(key=lambda t: -t[1]["frames"])  # longest first: the last sequence to finish is a short one
+    results: list[tuple[int, str, Verdict]] = []
+    with tqdm(total=total, desc=f"verify ({count} worker{'s' if count > 1 else ''})", unit="frame", file=sys.stderr,
+              disable=None if progress else True, leave=False) as bar:
+        if count == 1:
+            _load(str(outdir), against, str(root))
+            try:
+                for task in tasks:
+                    results.append(_verify_sequence(task))
+                    bar.update(results[-1][2].steps)
+            finally:
+                _WORKER.clear()
+        else:
+            threads = max(1, (os.cpu_count() or 1) // count)
+            context = multiprocessing.get_context("spawn")  # a fresh interpreter: no forked torch or tqdm threads
+            with context.Pool(count, initializer=_init_worker, initargs=(str(outdir), against, str(root), threads, os.getpid())) as pool:
+                for result in pool.imap_unordered(_verify_sequence, tasks):
+                    results.append(result)
+                    bar.update(result[2].steps)
+    results.sort()
+    return combine([(name, verdict) for _, name, verdict in results], frames)
