@@ -32,6 +32,15 @@ neuron.threshold_bits + neuron.bias_bits), plus state_bits more per neuron of a 
 (its synaptic current); routing = routing entries (one per source neuron
 and destination core) * core.routing_entry_bits.
 
+SOP conventions: ``sops`` counts every synaptic event the chip performs, including the
+max-pool OR neurons' (population kind "pool": one op per spike and window tap; about 1.25 %
+of the paper's network). The CNN twin counts pooling as 0 MACs, and NeuroBench
+(``SynapticOperations``, weight layers only) and sinabs count no pooling ops, so the report
+also gives ``sops_weights`` = ``sops`` - ``sops_pool``, the synaptic operations of weight
+layers (Conv2d, Linear) only, and compares that with the CNN's MACs like with like
+(``sops_weights_over_macs``; ``sops_over_macs`` is the all-ops ratio). A sum or average pool
+that stays a spiking layer feeds LIF neurons and is counted with the weight layers.
+
 Per layer (one row per population, plus a row ``(spike inputs)`` for the packets and hops
 the host sends): synapses and SOPs are those *into* the population, packets and hops those its
 neurons *send*. SOPs driven by input spikes (the trace holds no input spikes) are each
@@ -70,10 +79,17 @@ Totals (``report.totals``, JSON ``totals``), one line per key: ``key`` [unit]: m
 - ``sops_nonzero`` [SOPs]: synaptic operations on non-zero weights
 - ``sops_per_step`` [SOPs/step]: sops / frames
 - ``sops_nonzero_per_step`` [SOPs/step]: sops_nonzero / frames
+- ``sops_pool`` [SOPs]: of sops, the max-pool OR neurons' operations (populations of kind "pool")
+- ``sops_pool_per_step`` [SOPs/step]: sops_pool / frames
+- ``sops_pool_share`` [-]: sops_pool / sops (None without SOPs)
+- ``sops_weights`` [SOPs]: sops without pool ops, synaptic operations of weight layers only (NeuroBench's and sinabs' convention)
+- ``sops_weights_per_step`` [SOPs/step]: sops_weights / frames
 - ``dense_macs`` [MACs]: MACs charged for real-valued (dense) inputs
 - ``dense_macs_per_step`` [MACs/step]: dense_macs / frames
 - ``macs`` [MACs]: MACs of the CNN twin over the same frames
 - ``macs_per_step`` [MACs/step]: MACs of the CNN twin per frame
+- ``sops_over_macs`` [-]: sops / macs, all SNN ops against the CNN twin's MACs (None without MACs)
+- ``sops_weights_over_macs`` [-]: sops_weights / macs, like with like: neither counts pooling (None without MACs)
 - ``updates_active`` [updates]: neuron updates with non-zero input or state
 - ``updates_inactive`` [updates]: the other neuron updates
 - ``packets`` [packets]: spike packets, one per spike and destination core (host packets included)
@@ -137,7 +153,7 @@ LAYER_COLUMNS = [
     "layer", "kind", "ir_layers", "shape", "neurons", "synapses", "synapses_nonzero", "cores",
     "memory_weight_bits", "memory_state_bits", "memory_routing_bits", "memory_bits",
     "spikes", "rate", "sops", "sops_nonzero", "sops_per_step", "sops_nonzero_per_step",
-    "cnn_macs_per_step", "cnn_macs", "dense_macs", "dense_macs_per_step",
+    "sops_weights", "sops_weights_per_step", "cnn_macs_per_step", "cnn_macs", "dense_macs", "dense_macs_per_step",
     "updates_active", "updates_inactive", "packets", "hops_ew", "hops_ns",
     "energy_sops_pj", "energy_updates_active_pj", "energy_updates_inactive_pj", "energy_packets_pj",
     "energy_hops_ew_pj", "energy_hops_ns_pj", "energy_dense_macs_pj", "energy_pj",
@@ -152,7 +168,7 @@ _ENERGY_TERMS = {  # report column stem -> Energy field that prices it
     "packets": "spike_packet_pj", "hops_ew": "hop_east_west_pj", "hops_ns": "hop_north_south_pj", "dense_macs": "synaptic_op_pj",
 }
 _MD_LAYER_COLUMNS = ["layer", "kind", "neurons", "synapses", "cores", "memory_bits", "rate", "sops", "sops_per_step",
-                     "cnn_macs_per_step", "dense_macs", "packets", "hops_ew", "hops_ns", "energy_pj"]
+                     "sops_weights_per_step", "cnn_macs_per_step", "dense_macs", "packets", "hops_ew", "hops_ns", "energy_pj"]
 _MD_CORE_COLUMNS = ["core", "chip", "row", "col", "layers", "neurons", "neuron_util", "synapse_util", "axon_util",
                     "fanout_util", "sops", "packets", "busy_cycles", "energy_pj"]
 
@@ -199,12 +215,24 @@ class CostReport:
             f" on **target** {self.target['name']}: {self.target['description']}. "
             f"{t['steps']} steps x {t['batch']} samples; {t['cores']} cores on {t['chips']} chip(s).", "",
             "## Totals", "", _table(totals), "",
+            "## SOPs against the CNN twin's MACs", "", _table(self.conventions()), "",
             "## Energy against the CNN twin", "", _table(self.comparison), "",
             "## Layers", "", "SOPs and synapses into each population; packets and hops sent by it. All columns are in layers.csv.", "",
             _table(self.layers[_MD_LAYER_COLUMNS]), "",
             "## Cores", note, _table(cores[_MD_CORE_COLUMNS]), "",
             "## Sources", "", _table(sources), "",
         ])
+
+    def conventions(self) -> pd.DataFrame:
+        """SOPs counted both ways, per frame, each against the CNN twin's MACs per frame."""
+        t = self.totals
+        rows = [("all synaptic ops (snnmap, on-chip)", "weight layers + max-pool OR neurons", t["sops"], t["sops_over_macs"]),
+                ("weight layers only (NeuroBench, sinabs)", "Conv2d and Linear synapses; pooling 0, as in the CNN twin",
+                 t["sops_weights"], t["sops_weights_over_macs"])]
+        frames = t["frames"] or 1
+        return pd.DataFrame([{"convention": name, "counts": counts, "sops": sops, "sops_per_step": sops / frames,
+                              "cnn_macs_per_step": t["macs_per_step"], "sops_over_macs": ratio}
+                             for name, counts, sops, ratio in rows])
 
     def to_csv(self, path_or_dir: str | os.PathLike) -> list[Path]:
         """Write layers.csv, cores.csv, totals.csv (key, value, unit, meaning) and comparison.csv
@@ -311,7 +339,8 @@ def cost_report(program: Program, trace: Trace, *, target: Target | None = None)
     layers["memory_routing_bits"] = layers.pop("routes") * core.routing_entry_bits
     layers["memory_bits"] = layers["memory_weight_bits"] + layers["memory_state_bits"] + layers["memory_routing_bits"]
     layers["rate"] = np.where(layers["neurons"] > 0, layers["spikes"] / np.maximum(layers["neurons"] * frames, 1), np.nan)
-    for column in ("sops", "sops_nonzero", "dense_macs"):
+    layers["sops_weights"] = layers["sops"].where(layers["kind"] != "pool", 0.0)
+    for column in ("sops", "sops_nonzero", "sops_weights", "dense_macs"):
         layers[f"{column}_per_step"] = layers[column] / frames
     layers["cnn_macs"] = layers["cnn_macs_per_step"] * frames
     for stem, figure in _ENERGY_TERMS.items():
@@ -381,13 +410,18 @@ def _totals(program: Program, trace: Trace, target: Target, layers: pd.DataFrame
                 "updates_inactive": "updates_inactive", "packets": "packets", "hops_ew": "hops_ew", "hops_ns": "hops_ns"}
     for key, counter in counters.items():
         t[key] = per_core[counter].sum()
-    for key in ("sops", "sops_nonzero", "dense_macs"):
+    t["sops_weights"] = layers["sops_weights"].sum()
+    t["sops_pool"] = t["sops"] - t["sops_weights"]
+    t["sops_pool_share"] = t["sops_pool"] / t["sops"] if t["sops"] else None
+    for key in ("sops", "sops_nonzero", "sops_pool", "sops_weights", "dense_macs"):
         t[f"{key}_per_step"] = t[key] / frames
     loads = route(program.placement(), program.target.chip, trace.core_packets[: program.cores])
     t["max_link_load"] = loads.max_link_load
     t["max_link_load_per_step"] = loads.max_link_load / frames
     t["macs_per_step"] = sum(int(v) for v in program.metadata.get("cnn_macs_per_step", {}).values())
     t["macs"] = t["macs_per_step"] * frames
+    t["sops_over_macs"] = t["sops"] / t["macs"] if t["macs"] else None
+    t["sops_weights_over_macs"] = t["sops_weights"] / t["macs"] if t["macs"] else None
     clock_mhz = program.target.timing.clock_mhz
     t["run_time_us"] = trace.latency_cycles.sum() / clock_mhz
     for stem, figure in _ENERGY_TERMS.items():

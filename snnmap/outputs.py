@@ -116,7 +116,9 @@ def _existing(outdir: str | Path) -> Path:
 
 
 SUMMARY_TOTALS = (("neurons", "neurons"), ("synapses", "synapses"), ("cores", "cores"), ("chips", "chips"),
-                  ("sops_per_step", "SOPs per frame"), ("macs_per_step", "CNN twin MACs per frame"),
+                  ("sops_per_step", "SOPs per frame"),
+                  ("sops_weights_per_step", "SOPs per frame, weight layers only (no pool ops, as NeuroBench)"),
+                  ("macs_per_step", "CNN twin MACs per frame"), ("sops_weights_over_macs", "SOPs / MACs, weight layers only"),
                   ("memory_bits", "memory (bits)"), ("energy_per_step_pj", "energy per frame (pJ)"),
                   ("latency_us", "latency per frame (us)"))
 SUMMARY_LAYERS = ["layer", "neurons", "synapses", "cores", "sops_per_step", "cnn_macs_per_step", "energy_pj"]
@@ -126,6 +128,6 @@ def compile_summary(report) -> str:
     """The short table ``snnmap compile`` prints: headline totals and one row per layer."""
     t = report.totals
     head = f"{t['model'] or 'model'} on {t['target']}: alpha {t['alpha']}, gain {t['gain']}, {t['frames']} frames simulated\n\n"
-    totals = "\n".join(f"| {label} | {t[key]:,.6g} |" for key, label in SUMMARY_TOTALS)
+    totals = "\n".join(f"| {label} | {t[key]:,.6g} |" for key, label in SUMMARY_TOTALS if t[key] is not None)
     layers = report.layers[SUMMARY_LAYERS].to_markdown(index=False, floatfmt=",.6g")
     return f"{head}| total | value |\n|:--|--:|\n{totals}\n\n{layers}"

@@ -78,6 +78,28 @@ def test_sop_total_equals_an_independent_count_from_the_reference_spikes(run):
     assert report.totals["sops_per_step"] == pytest.approx(total / (8 * 2))
 
 
+def test_sops_with_and_without_pool_ops_against_an_independent_count(run):
+    """The max-pool OR neurons' ops, counted apart (NeuroBench and the CNN twin count no pooling ops)."""
+    compiled, inputs, _, ref, report = run
+    q, t = compiled.qgraph, report.totals
+    pools = {name for name, pop in q.populations.items() if pop.kind == "pool"}
+    assert pools == {"pool"}
+    pool_ops, _ = sops_from_spikes(dataclasses.replace(q, projections=tuple(p for p in q.projections if p.dst in pools)), ref.spikes, inputs)
+    weight_ops, _ = sops_from_spikes(dataclasses.replace(q, projections=tuple(p for p in q.projections if p.dst not in pools)), ref.spikes, inputs)
+    assert t["sops_pool"] == pool_ops > 0 and t["sops_weights"] == weight_ops > 0 and t["sops"] == pool_ops + weight_ops
+    assert t["sops_pool_share"] == pytest.approx(pool_ops / t["sops"])
+    assert t["sops_weights_per_step"] == pytest.approx(weight_ops / 16) and t["sops_pool_per_step"] == pytest.approx(pool_ops / 16)
+    assert t["sops_over_macs"] == pytest.approx(t["sops"] / t["macs"])
+    assert t["sops_weights_over_macs"] == pytest.approx(weight_ops / t["macs"]) and t["sops_weights_over_macs"] < t["sops_over_macs"]
+    layers = report.layers.set_index("layer")
+    assert layers.loc["pool", "sops_weights"] == 0 and layers.loc["pool", "sops"] == pool_ops
+    assert layers["sops_weights"].sum() == weight_ops
+    assert (layers.drop("pool")["sops_weights"] == layers.drop("pool")["sops"]).all()
+    table = report.conventions()
+    assert list(table["sops"]) == [t["sops"], weight_ops] and "NeuroBench" in table["convention"].iloc[1]
+    assert "## SOPs against the CNN twin's MACs" in report.to_markdown() and "| weight layers only (NeuroBench, sinabs)" in report.to_markdown()
+
+
 def test_analytic_fanout_matches_the_compiled_synapse_rows(run):
     compiled, *_ = run
     q, index = compiled.qgraph, compiled.index
