@@ -33,8 +33,8 @@ neuron.threshold_bits + neuron.bias_bits), plus state_bits more per neuron of a 
 and destination core) * core.routing_entry_bits.
 
 SOP conventions: ``sops`` counts every synaptic event the chip performs, including the
-max-pool OR neurons' (population kind "pool": one op per spike and window tap; about 1.25 %
-of the paper's network). The CNN twin counts pooling as 0 MACs, and NeuroBench
+max-pool OR neurons' (population kind "pool": one op per spike and window tap; about 1 % on
+the bundled demo network). The CNN twin counts pooling as 0 MACs, and NeuroBench
 (``SynapticOperations``, weight layers only) and sinabs count no pooling ops, so the report
 also gives ``sops_weights`` = ``sops`` - ``sops_pool``, the synaptic operations of weight
 layers (Conv2d, Linear) only, and compares that with the CNN's MACs like with like

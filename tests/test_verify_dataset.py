@@ -129,10 +129,11 @@ def test_asking_for_more_than_the_dataset_holds_is_a_one_line_error(compiled, da
     assert err.startswith("snnmap: error: ") and err.count("\n") == 1 and message in err
 
 
-def test_sequences_without_a_dataset_is_a_one_line_error(compiled, capsys):
-    assert main(["verify", str(compiled), "--sequences", "2"]) == 2
+@pytest.mark.parametrize("flag", ["--sequences", "--workers"])
+def test_dataset_options_without_a_dataset_are_a_one_line_error(compiled, capsys, flag):
+    assert main(["verify", str(compiled), flag, "2"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--sequences selects sequences of a dataset folder; pass --input DATASET_DIR" in err
+    assert err.count("\n") == 1 and f"a dataset folder; pass --input DATASET_DIR, or drop {flag}" in err
 
 
 def test_a_corrupt_sequence_file_is_a_one_line_error_from_a_worker(compiled, dataset, tmp_path, capsys):

@@ -51,10 +51,11 @@ def cmd_verify(args: argparse.Namespace) -> int:
                                  workers=args.workers)
         print(verdict.line())
         return 0 if verdict.exact else 1
-    if args.sequences is not None:
-        from snnmap.errors import SnnmapError
+    for flag, value, what in (("--sequences", args.sequences, "selects sequences of"), ("--workers", args.workers, "spreads the sequences of")):
+        if value is not None:
+            from snnmap.errors import SnnmapError
 
-        raise SnnmapError("--sequences selects sequences of a dataset folder; pass --input DATASET_DIR, or drop --sequences")
+            raise SnnmapError(f"{flag} {what} a dataset folder; pass --input DATASET_DIR, or drop {flag}")
     verdict = verify_dir(args.outdir, lambda shapes: _frames(args, shapes, args.frames, 1, args.seed, "--frames"), args.against)
     print(verdict.line())
     return 0 if verdict.exact else 1
