@@ -6,7 +6,9 @@ Usage: python benchmarks/verify_dataset.py [DATASET_DIR] [--workers N] [--frames
 Without DATASET_DIR the default dataset (``snnmap data generate``: 38 sequences, seed 0) is
 generated into a temporary folder. The bundled demo model is compiled for generic-core as
 ``snnmap demo`` compiles it, then :func:`snnmap.verify_dataset.verify_dataset` runs in a fresh
-subprocess, so that its figures are its own: wall time (worker start-up included), frames per
+subprocess, so that its figures are its own (each step runs in its own subprocess, started from
+this small one: Linux carries ``ru_maxrss`` across fork and exec, so a child of a process that
+had compiled would report the compile's peak): wall time (worker start-up included), frames per
 second, and peak resident memory from ``resource.getrusage``: the parent's (``RUSAGE_SELF``)
 and the largest worker's (``RUSAGE_CHILDREN`` reports the largest waited-for child, not a sum),
 with ``parent + workers x largest worker`` as the bound on what was resident at once.
@@ -22,6 +24,15 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+
+GENERATE = "import sys; from snnmap.data import generate_dataset; generate_dataset(sys.argv[1])"  # snnmap data generate's defaults
+COMPILE = """import sys
+from snnmap.demo import MODEL, bundled, load_frames
+from snnmap.frontends import load_graph
+from snnmap.outputs import compile_to_dir
+compile_to_dir(load_graph(bundled(MODEL)), "generic-core", *load_frames(), sys.argv[1])
+"""
 
 
 def measure(outdir: str, data: str, workers: int | None, frames: int | None, sequences: int | None) -> dict:
@@ -51,29 +62,22 @@ def main() -> int:
         print(json.dumps(measure(*args.measure, args.workers, args.frames, args.sequences)))
         return 0
 
-    from snnmap.demo import MODEL, bundled, load_frames
-    from snnmap.frontends import load_graph
-    from snnmap.outputs import compile_to_dir
-
     with tempfile.TemporaryDirectory(prefix="snnmap-bench-") as tmp:
         data = args.data
         if data is None:
-            from snnmap.data import generate_dataset
-
             data = str(Path(tmp) / "data")
             start = time.perf_counter()
-            generate_dataset(data)
+            subprocess.run([sys.executable, "-c", GENERATE, data], check=True)
             print(f"generated the default dataset in {time.perf_counter() - start:.1f} s", file=sys.stderr)
-        calibration, evaluation = load_frames()
         outdir = str(Path(tmp) / "demo")
-        compile_to_dir(load_graph(bundled(MODEL)), "generic-core", calibration, evaluation, outdir)
+        subprocess.run([sys.executable, "-c", COMPILE, outdir], check=True, stdout=subprocess.DEVNULL)
         extra = [f"--{k}={v}" for k in ("workers", "frames", "sequences") if (v := getattr(args, k)) is not None]
         child = subprocess.run([sys.executable, __file__, "--measure", outdir, data, *extra], stdout=subprocess.PIPE, text=True)
         if child.returncode != 0:
             return child.returncode
         r = json.loads(child.stdout)
     print(r["line"])
-    print(f"bundled demo LidarSNN on generic-core, {r['sequences']} sequences, {r['frames']:,} frames, {r['workers']} workers "
+    print(f"bundled demo LidarSNN on generic-core, {r['sequences']} sequences, {r['frames']:,} frames, {r['workers']} worker{'s' if r['workers'] > 1 else ''} "
           f"({os.cpu_count()} cores): {r['seconds']:.1f} s wall, {r['frames'] / r['seconds']:.1f} frames/s; peak memory: parent "
           f"{r['parent_mib']:.0f} MiB, largest worker {r['worker_mib']:.0f} MiB, at most "
           f"{(r['parent_mib'] + r['workers'] * r['worker_mib']) / 1024:.2f} GiB resident at once")

@@ -171,6 +171,13 @@ def _children(pid: int) -> list[int]:
     return found
 
 
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
 def _alive(pid: int) -> bool:
     try:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
@@ -185,7 +192,7 @@ def test_workers_exit_when_verify_is_killed(compiled, tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 120
-        while len(workers := [c for c in _children(proc.pid) if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]) < 2:
+        while len(workers := [c for c in _children(proc.pid) if b"spawn_main" in _cmdline(c)]) < 2:
             assert proc.poll() is None and time.monotonic() < deadline, "verify ended before its workers started"
             time.sleep(0.1)
         time.sleep(4)  # the workers are initialised and verifying
@@ -203,3 +210,12 @@ def test_workers_exit_when_verify_is_killed(compiled, tmp_path):
         proc.kill()
         proc.wait()
         proc.stderr.close()
+
+
+def test_compile_on_a_dataset_cuts_every_sequence_and_drops_none(compiled, dataset, tmp_path, capsys):
+    """Calibration stacks the sequences at one length: past the shortest (197) it is an error, not a silent drop."""
+    code = main(["compile", str(compiled.parent / "tiny.pt"), "--target", "generic-core", "--input", str(dataset),
+                 "--calibration-frames", "200", "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and not (tmp_path / "out").exists()
+    assert "the shortest of its 3 sequences has 197 frames, fewer than the 200 asked for" in err and "pass --calibration-frames 197 or fewer" in err
