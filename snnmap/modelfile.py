@@ -8,13 +8,23 @@ Layout (a plain dict)::
     alpha, gain   the LIF leak and gain mode (None for the CNN)
     state_dict    the weights
     metadata      free JSON-like data (training results go here)
+    sha256        SHA-256 of the payload above (:func:`payload_sha256`)
+
+The zip's end-of-archive comment is ``snnmap-sha256:<hex>``, the SHA-256 of every byte of
+the file before the comment's length field, so that a flipped bit anywhere in the file
+(weights, pickle, zip headers, padding, the comment itself) is refused on load. Files
+written before the checksums (no ``sha256`` key, no comment) still load, unchecked; a
+file with the key but without an intact comment (damaged, or re-saved by another tool)
+is refused.
 
 A pickled ``nn.Module`` is read only with ``trust_pickle=True`` (``--trust-pickle``).
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
+import json
 import os
 import pickle
 import warnings
@@ -30,6 +40,43 @@ from snnmap.models import MODELS, LidarConfig, build_model
 
 FORMAT = "snnmap-model"
 VERSION = 1
+TRAILER = b"snnmap-sha256:"  # the zip comment: this prefix and 64 hex digits
+_EOCD = b"PK\x05\x06"  # zip end-of-central-directory record, 22 bytes plus the comment
+_PAYLOAD = ("format", "version", "architecture", "alpha", "gain", "metadata")
+
+
+def payload_sha256(record: dict) -> str:
+    """SHA-256 over a record's payload: the canonical JSON of its header fields and
+    metadata, then each weight's name, dtype, shape and bytes in name order."""
+    digest = hashlib.sha256(json.dumps({k: record.get(k) for k in _PAYLOAD}, sort_keys=True, separators=(",", ":"), default=repr).encode())
+    state = record.get("state_dict")
+    for key in sorted(state, key=str) if isinstance(state, dict) else ():
+        value = state[key]
+        if isinstance(value, torch.Tensor):
+            digest.update(json.dumps([str(key), str(value.dtype), list(value.shape)]).encode())
+            digest.update(value.detach().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
+        else:
+            digest.update(json.dumps([str(key), repr(value)]).encode())
+    return digest.hexdigest()
+
+
+def _with_trailer(archive: bytes) -> bytes:
+    """``archive`` (a zip without comment, as torch.save writes) with the checksum comment."""
+    if archive[-22:-18] != _EOCD or archive[-2:] != b"\0\0":
+        raise SnnmapError("torch.save wrote an unexpected zip layout; cannot add the checksum (report this as a bug)")
+    body = archive[:-2]
+    comment = TRAILER + hashlib.sha256(body).hexdigest().encode()
+    return body + len(comment).to_bytes(2, "little") + comment
+
+
+def _trailer_state(data: bytes) -> bool | None:
+    """True when the file ends with an intact checksum comment that matches its bytes,
+    False when it holds a damaged or mismatching one, None when it has none."""
+    size = len(TRAILER) + 64
+    eocd = len(data) - size - 22
+    if eocd >= 0 and data[eocd:eocd + 4] == _EOCD and data[eocd + 20:eocd + 22] == size.to_bytes(2, "little") and data[-size:].startswith(TRAILER):
+        return hashlib.sha256(data[:eocd + 20]).hexdigest().encode() == data[-size + len(TRAILER):]
+    return False if TRAILER[:8] in data[-size - 22:] else None
 
 
 def save_model(model: nn.Module, path: str | os.PathLike, metadata: dict | None = None) -> None:
@@ -47,16 +94,27 @@ def save_model(model: nn.Module, path: str | os.PathLike, metadata: dict | None 
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
         "metadata": dict(model.metadata if metadata is None else metadata),
     }
-    atomic_write(path, lambda handle: torch.save(record, handle))
+    record["sha256"] = payload_sha256(record)
+    buffer = io.BytesIO()
+    torch.save(record, buffer)
+    data = _with_trailer(buffer.getvalue())
+    atomic_write(path, lambda handle: handle.write(data))
 
 
 def load_model(path: str | os.PathLike, *, trust_pickle: bool = False) -> nn.Module:
-    """Read a model file; every problem raises :class:`SnnmapError` with a one-line message."""
+    """Read a model file; every problem raises :class:`SnnmapError` with a one-line message.
+
+    A file with checksums (see the module docstring) must match them; an older file without
+    any loads unchecked."""
     path = Path(path)
     if not path.is_file():
         raise SnnmapError(f"{path}: {'is a directory' if path.is_dir() else 'no such file'}; pass the path of a .pt model file (make one with 'snnmap new')")
     data = path.read_bytes()
-    if not zipfile.is_zipfile(io.BytesIO(data)):
+    trailer = _trailer_state(data)
+    if trailer is False:
+        raise SnnmapError(f"{path}: checksum mismatch (the file changed after snnmap wrote it: damaged or edited); copy it again "
+                          "or write it again with 'snnmap new' or 'snnmap train'")
+    if not _is_zip(data):
         raise SnnmapError(f"{path}: not a PyTorch model file (truncated or another format); write models with 'snnmap new' or 'snnmap train'")
     try:
         record = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
@@ -67,10 +125,21 @@ def load_model(path: str | os.PathLike, *, trust_pickle: bool = False) -> nn.Mod
     except Exception as exc:
         raise SnnmapError(f"{path}: cannot read the model file ({_first_line(exc)}); it may be truncated, write it again") from exc
     if isinstance(record, dict) and record.get("format") == FORMAT:
+        if "sha256" in record and trailer is None:
+            raise SnnmapError(f"{path}: the file's checksum is missing (damaged, or re-saved by another tool); "
+                              "write it again with 'snnmap new' or 'snnmap train'")
         return _from_record(path, record)
     if trust_pickle:
         return _load_pickled_module(path, data)
     raise SnnmapError(f"{path}: not an snnmap model file (no format tag {FORMAT!r}); write it with 'snnmap new' or 'snnmap train'")
+
+
+def _is_zip(data: bytes) -> bool:
+    """Whether ``data`` parses as a zip archive (a damaged end record can make zipfile raise)."""
+    try:
+        return zipfile.is_zipfile(io.BytesIO(data))
+    except (zipfile.BadZipFile, OSError, ValueError):
+        return False
 
 
 def _from_record(path: Path, record: dict) -> nn.Module:
@@ -83,6 +152,9 @@ def _from_record(path: Path, record: dict) -> nn.Module:
     if not isinstance(record["metadata"], dict):
         raise SnnmapError(f"{path}: the model's metadata is a {type(record['metadata']).__name__}, not a table of names to values; "
                           "the file is damaged or not written by snnmap, write it again with 'snnmap new' or 'snnmap train'")
+    if "sha256" in record and record["sha256"] != payload_sha256(record):
+        raise SnnmapError(f"{path}: the weights or config do not match the file's checksum (damaged or edited); "
+                          "write it again with 'snnmap new' or 'snnmap train'")
     arch = record["architecture"]
     name = arch.get("name") if isinstance(arch, dict) else None
     if name not in MODELS:

@@ -27,6 +27,7 @@ PYTHON_NAMES = ("allow_pickle", "overwrite=", "snnmap.data", "generate_dataset",
 
 def _tampered_model(source: Path, path: Path, change) -> None:
     record = torch.load(source, weights_only=True)
+    del record["sha256"]  # as a file from before the checksums, so that the check under test is reached
     change(record)
     torch.save(record, path)
 

@@ -32,6 +32,7 @@ def model_file(tmp_path_factory) -> Path:
 
 def tampered(model_file: Path, tmp_path: Path, change) -> Path:
     record = torch.load(model_file, weights_only=True)
+    del record["sha256"]  # as a file from before the checksums, so that the check under test is reached
     change(record)
     torch.save(record, tmp_path / "bad.pt")
     return tmp_path / "bad.pt"

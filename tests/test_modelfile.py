@@ -1,3 +1,5 @@
+import io
+
 import pytest
 import torch
 from torch import nn
@@ -28,7 +30,7 @@ def test_round_trip_keeps_weights_architecture_and_metadata(saved):
 def test_file_is_readable_with_weights_only(saved):
     record = torch.load(saved[1], weights_only=True)
     assert record["format"] == FORMAT and record["version"] == VERSION
-    assert set(record) == {"format", "version", "architecture", "alpha", "gain", "state_dict", "metadata"}
+    assert set(record) == {"format", "version", "architecture", "alpha", "gain", "state_dict", "metadata", "sha256"}
 
 
 def test_cnn_round_trip(tmp_path):
@@ -39,7 +41,9 @@ def test_cnn_round_trip(tmp_path):
 
 
 def _rewrite(path, **changes):
+    """Edit the record as a file without checksums (older snnmap) would hold it."""
     record = torch.load(path, weights_only=True)
+    del record["sha256"]
     record.update(changes)
     torch.save(record, path)
 
@@ -140,3 +144,51 @@ def test_cannot_save_an_arbitrary_module(tmp_path):
     with pytest.raises(SnnmapError, match="only lidar-snn"):
         snnmap.save_model(nn.Linear(1, 1), tmp_path / "x.pt")
     assert not (tmp_path / "x.pt").exists()
+
+
+def _flipped(path, offset):
+    data = bytearray(path.read_bytes())
+    data[offset] ^= 0x04
+    path.write_bytes(bytes(data))
+
+
+def test_a_flipped_bit_anywhere_in_the_file_is_refused(tmp_path):
+    source = tmp_path / "m.pt"
+    snnmap.save_model(build_model("lidar-snn", LidarConfig(channels=(2,), fc1=8, fc2=4, fc3=4), seed=0), source, metadata={"a": 1})
+    original = source.read_bytes()
+    # every 61st byte (pickle, zip headers, padding, weights) and each of the last 200 (central directory, end record, checksum)
+    offsets = sorted(set(range(0, len(original), 61)) | set(range(len(original) - 200, len(original))))
+    path = tmp_path / "flipped.pt"
+    messages = set()
+    for offset in offsets:
+        path.write_bytes(original)
+        _flipped(path, offset)
+        with pytest.raises(SnnmapError) as info:
+            snnmap.load_model(path)
+        message = str(info.value)
+        assert "\n" not in message and ("checksum" in message or "not a PyTorch model file" in message), (offset, message)
+        messages.add(message.split(": ", 1)[1].split(" (")[0])
+    assert any("checksum mismatch" in m for m in messages)
+
+
+def test_a_file_without_checksums_still_loads(saved):
+    model, path = saved
+    record = torch.load(path, weights_only=True)
+    del record["sha256"]
+    torch.save(record, path)
+    loaded = snnmap.load_model(path)
+    assert all(torch.equal(loaded.state_dict()[k], v) for k, v in model.state_dict().items())
+
+
+def test_edited_weights_are_refused_even_with_a_fresh_zip(saved):
+    from snnmap.modelfile import _with_trailer
+
+    model, path = saved
+    record = torch.load(path, weights_only=True)
+    record["state_dict"]["fc1.weight"][0, 0] += 1.0
+    torch.save(record, path)
+    _fails(path, "checksum is missing")
+    buffer = io.BytesIO()
+    torch.save(record, buffer)
+    path.write_bytes(_with_trailer(buffer.getvalue()))  # the file checksum matches; the payload one does not
+    _fails(path, "do not match the file's checksum")
