@@ -371,6 +371,7 @@ def test_compiled_arrays_holding_objects_are_not_called_pickled(tiny_compiled, t
     (tmp_path / "c" / "program.npz").write_bytes(buffer.getvalue())
     document = json.loads((tmp_path / "c" / "program.json").read_text())
     document["npz_sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()
+    del document["json_sha256"]  # as an older folder, whose json has no checksum of its own
     (tmp_path / "c" / "program.json").write_text(json.dumps(document))
     code, err = run_main(["verify", tmp_path / "c"], capsys)
     assert code == 2 and err.endswith("program.npz: cannot read arrays (it holds Python objects, not plain arrays); the file is damaged, write it again\n")
