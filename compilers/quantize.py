@@ -285,7 +285,11 @@ def quantization_summary(network: SpikingGraph, qgraph: QGraph, inputs: Mapping[
                          float_run: FloatRun | None = None, integer_run: IntegerRun | None = None) -> pd.DataFrame:
     """Float versus quantized on ``inputs``: per population the spike agreement, firing
     rates, saturated membranes, and the scales used; the output rows add the command MSE,
-    readouts the relative RMS error of their dequantized membrane (v / M against V)."""
+    readouts the relative RMS error of their dequantized membrane (v / M against V).
+
+    ``silent`` marks a spiking population whose float and quantized spikes are both zero
+    on every input frame: one warning names them all, and says so first when an output
+    population is among them (the agreement and command MSE of a silent network say nothing)."""
     float_run = float_run or run_float(network, inputs)
     integer_run = integer_run or run_reference(qgraph, inputs)
     outputs = set(qgraph.outputs.values())
@@ -297,6 +301,7 @@ def quantization_summary(network: SpikingGraph, qgraph: QGraph, inputs: Mapping[
             "population": name,
             "kind": qpop.kind,
             "neurons": qpop.size,
+            "silent": qpop.kind != "readout" and not f.any() and not q.any(),
             **({"spike_agreement": None, "float_rate": None, "quantized_rate": None} if qpop.kind == "readout" else
                {"spike_agreement": float((f == q).mean()), "float_rate": float(f.mean()), "quantized_rate": float(q.mean())}),
             "saturated": integer_run.saturated[name],
@@ -312,4 +317,12 @@ def quantization_summary(network: SpikingGraph, qgraph: QGraph, inputs: Mapping[
     for row in table.itertuples():
         if row.saturated:
             warnings.warn(f"population {row.population!r}: {row.saturated} membrane or current values hit the state bounds on the calibration inputs", QuantizationWarning, stacklevel=2)
+    silent = list(table.loc[table["silent"], "population"])
+    if silent:
+        dead = [n for n in silent if n in outputs]
+        head = (f"the network is (nearly) silent: its output {', '.join(dead)} never fires, so spike agreement 1 and command MSE 0 mean nothing; "
+                if dead else "")
+        warnings.warn(f"{head}{len(silent)} of {int((table['kind'] != 'readout').sum())} spiking layers fire no spike on any calibration frame, "
+                      f"float or quantized: {', '.join(silent)}; train the model ('snnmap train') or calibrate on real frames "
+                      "(--input FILE, --calibration-frames N)", QuantizationWarning, stacklevel=2)
     return table

@@ -64,9 +64,23 @@ def compile_to_dir(graph: Graph, target_name: str, calibration: Mapping[str, np.
         save_graph(graph, staging / "graph")
         table = compiled.quantization
         atomic_write(staging / "quantization.csv", lambda h: table.to_csv(h, index=False), mode="w")
-        atomic_write(staging / "quantization.md", lambda h: h.write("# Float versus quantized (calibration inputs)\n\n" + table.to_markdown(index=False, floatfmt=".4g") + "\n"), mode="w")
+        text = "# Float versus quantized (calibration inputs)\n\n" + silence_note(table, set(compiled.qgraph.outputs.values())) + table.to_markdown(index=False, floatfmt=".4g") + "\n"
+        atomic_write(staging / "quantization.md", lambda h: h.write(text), mode="w")
         write_report(report, staging)
     return report
+
+
+def silence_note(table, outputs: set[str]) -> str:
+    """The warning paragraph that opens ``quantization.md`` when layers are silent (no float
+    or quantized spike on any calibration frame, the table's ``silent`` column), else ""."""
+    silent = [str(n) for n in table.loc[table["silent"].astype(bool), "population"]] if "silent" in table else []
+    if not silent:
+        return ""
+    dead = [n for n in silent if n in outputs]
+    head = (f"the network is (nearly) silent: its output {', '.join(dead)} never fires on the calibration frames, "
+            "so the spike agreement of 1 and command MSE of 0 below mean nothing. " if dead else "")
+    return (f"> **Warning:** {head}Silent layers (no spike on any calibration frame, float or quantized): {', '.join(silent)}. "
+            "Train the model (`snnmap train`) or calibrate on real frames (`--input FILE`).\n\n")
 
 
 def _vendor_simulators() -> dict[str, Callable]:

@@ -95,3 +95,30 @@ def test_a_document_without_its_own_checksum_loads_unchecked(compiled, tmp_path)
     assert program.neurons == load_program(compiled).neurons
     load_qgraph(tmp_path / "c" / "qgraph")
     load_graph(tmp_path / "c" / "graph")
+
+
+def test_a_silent_network_is_a_loud_warning_and_heads_quantization_md(tmp_path):
+    """An untrained lidar-snn fires only in its input layers: the compile succeeds, but says so."""
+    from test_cli import snnmap_cli
+
+    assert snnmap_cli("new", "lidar-snn", "-o", tmp_path / "model.pt").returncode == 0
+    result = snnmap_cli("compile", tmp_path / "model.pt", "--target", "generic-core", "--calibration-frames", "8", "-o", tmp_path / "out")
+    assert result.returncode == 0, result.stderr
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("snnmap: warning: ")]
+    silent = [line for line in warnings if "silent" in line]
+    assert len(silent) == 1 and "its output fc4_lif never fires" in silent[0] and "fc1_lif, fc4_lif" in silent[0], result.stderr
+    assert "Traceback" not in result.stderr
+    lines = (tmp_path / "out" / "quantization.md").read_text().splitlines()
+    assert lines[0].startswith("# ") and lines[2].startswith("> **Warning:** the network is (nearly) silent") and "fc4_lif" in lines[2]
+    table = __import__("pandas").read_csv(tmp_path / "out" / "quantization.csv")
+    assert table.set_index("population").loc["fc4_lif", "silent"] and not table.set_index("population").loc["conv1_lif", "silent"]
+
+
+def test_a_network_that_fires_gets_no_silence_warning(tmp_path, capsys):
+    from conftest import spiking_snn
+
+    save_model(spiking_snn(gain="1"), tmp_path / "model.pt")
+    assert main(["compile", str(tmp_path / "model.pt"), "--target", "generic-core", "--calibration-frames", "8", "-o", str(tmp_path / "out")]) == 0
+    assert "silent" not in capsys.readouterr().err
+    text = (tmp_path / "out" / "quantization.md").read_text()
+    assert "Warning" not in text and "| silent" in text
