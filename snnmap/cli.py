@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; return its exit status (0, 1 for a verify mismatch, 2 for a user error,
-    130 when interrupted, 141 when the reader of stdout went away)."""
+    130 when interrupted by SIGINT or SIGTERM, 141 when the reader of stdout went away)."""
     with _counting_interrupts() as interrupts:
         try:
             return _run(list(sys.argv[1:] if argv is None else argv))
@@ -82,10 +82,11 @@ def _interrupted() -> int:
 
 @contextlib.contextmanager
 def _counting_interrupts() -> Iterator[list[int]]:
-    """A list that gets one entry per SIGINT while the block runs; SIGINT still raises KeyboardInterrupt."""
+    """A list that gets one entry per SIGINT or SIGTERM while the block runs; both raise
+    KeyboardInterrupt (SIGTERM is an interrupt like Ctrl-C: exit 130, temporaries cleaned up).
+    A signal the process inherited as ignored stays ignored."""
     received: list[int] = []
-    ignored = threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is signal.SIG_IGN
-    if threading.current_thread() is not threading.main_thread() or ignored:
+    if threading.current_thread() is not threading.main_thread():
         yield received
         return
 
@@ -93,11 +94,13 @@ def _counting_interrupts() -> Iterator[list[int]]:
         received.append(signum)
         signal.default_int_handler(signum, frame)
 
-    previous = signal.signal(signal.SIGINT, handler)
+    previous = {signum: signal.signal(signum, handler) for signum in (signal.SIGINT, signal.SIGTERM)
+                if signal.getsignal(signum) is not signal.SIG_IGN}
     try:
         yield received
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for signum, old in previous.items():
+            signal.signal(signum, old)
 
 
 def _asks_for_version(argv: list[str]) -> bool:

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -103,6 +104,64 @@ def test_killed_sweep_resumes_without_redoing_finished_runs(data_dir, tmp_path, 
     assert len(runs) == total and runs["run_id"].is_unique
 
 
+def _children(pid: int) -> dict[int, str]:
+    """The live child processes of ``pid`` (from /proc) and their command lines."""
+    found = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            if int(fields[1]) == pid and fields[0] != "Z":
+                found[int(stat.parent.name)] = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, IndexError, ValueError):
+            continue
+    return found
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie waiting for its new parent to reap it counts as gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads process parents from /proc (Linux)")
+@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_a_killed_sweep_takes_its_workers_along(data_dir, tmp_path, signum):
+    out = tmp_path / "results"
+    command = [sys.executable, "-m", "snnmap", "sweep", "--data", str(data_dir), "--alphas", "0.5,1", "--gain", "1", "--folds", "2",
+               "--epochs", "3", "--window", "10", "--batch", "4", "--device", "cpu", "--threads", "1", "--workers", "2", "-o", str(out)]
+    log = tmp_path / "stderr.txt"
+    with log.open("w") as stderr:  # a file, not a pipe: workers that outlive the driver would hold a pipe open
+        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr)
+    try:
+        deadline, workers = time.monotonic() + 180, {}
+        while time.monotonic() < deadline and process.poll() is None:
+            workers = {pid: line for pid, line in _children(process.pid).items() if "spawn_main" in line}
+            if len(workers) == 2 and (out / "runs.csv").is_file() and len(read_runs(out)) >= 1:
+                break
+            time.sleep(0.05)
+        assert process.poll() is None and len(workers) == 2, "the sweep finished, or never started two workers"
+        before = len(read_runs(out))
+        os.kill(process.pid, signum)
+        code = process.wait(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and any(_alive(pid) for pid in workers):
+        time.sleep(0.05)
+    assert not [pid for pid in workers if _alive(pid)], f"workers outlived the driver: {workers}"
+    assert len(read_runs(out)) >= before
+    err = log.read_text()
+    if signum == signal.SIGTERM:
+        assert code == 130 and err.splitlines()[-1] == "snnmap: interrupted" and "Traceback" not in err, err
+        assert "finished runs are kept" in err
+    else:
+        assert code == -signal.SIGKILL
+
+
 def test_sweep_input_errors(data_dir, tmp_path):
     (tmp_path / "busy").mkdir()
     (tmp_path / "busy" / "x").write_text("")
@@ -139,3 +198,4 @@ def test_sweep_on_a_local_ray_instance(data_dir, tmp_path):
     runs = read_runs(out)
     assert all((out / f).is_file() for f in runs["model_file"]) and runs["test_mse"].between(0, 4).all()
     assert [r["run_id"] for r in run_sweep(data_dir, out, plan, TINY, progress=False)] == list(runs["run_id"])
+

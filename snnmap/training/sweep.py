@@ -19,7 +19,11 @@ CNN runs are shared).
 
 Executors: ``local`` with ``workers=1`` trains in this process; ``workers>1`` uses a
 :class:`concurrent.futures.ProcessPoolExecutor` (spawned processes, torch threads split
-between them). ``ray`` submits each run as a Ray task (``num_cpus=1``) to the cluster at
+between them). Workers die with the driver, even when it is killed with SIGKILL
+(``PR_SET_PDEATHSIG`` on Linux, and a thread in each worker that exits when its parent
+changes); an interrupted driver (Ctrl-C, SIGTERM) stops its workers, saves every run that
+had already finished and then raises :class:`KeyboardInterrupt`; a save is never cut in
+half by an interrupt. ``ray`` submits each run as a Ray task (``num_cpus=1``) to the cluster at
 ``address`` or to a local Ray started with ``num_cpus=workers`` (default: all cores) and
 no dashboard; the data travel through the object store and the trained models come back
 to the driver, so the cluster needs snnmap installed but no shared file system.
@@ -27,10 +31,15 @@ to the driver, so the cluster needs snnmap installed but no shared file system.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
-from collections.abc import Iterator
+import signal
+import sys
+import threading
+import time
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -222,17 +231,53 @@ def run_sweep(
 
         warnings.warn("alpha 1 with gain 1-alpha has zero input gain: that SNN never fires and always outputs -1; use --gain 1 for the integrate-and-fire limit", stacklevel=2)
     bar = tqdm(total=len(todo), desc="sweep runs", unit="run", disable=not progress)
-    runner = {"local": _local, "ray": _ray}[executor]
+    stream = {"local": _local, "ray": _ray}[executor](data, todo, settings, workers, address, progress, threads)
     try:
-        for result in runner(data, todo, settings, workers, address, progress, threads):
-            model_file, trace_file = _save_result(results, result)
-            rows.append(run_row(result, model_file, trace_file))
-            _write_runs(results, rows)
-            bar.set_postfix(last=f"{result.spec.run_id} mse {result.evaluation.mse:.4f}")
-            bar.update()
+        result, interrupted = next(stream, None), False
+        while result is not None:
+            with _deferred_interrupts() as deferred:
+                model_file, trace_file = _save_result(results, result)
+                rows.append(run_row(result, model_file, trace_file))
+                _write_runs(results, rows)
+                bar.set_postfix(last=f"{result.spec.run_id} mse {result.evaluation.mse:.4f}")
+                bar.update()
+            if deferred and not interrupted:
+                interrupted = True  # arrived during the save: the runner hands over what else has finished, then stops
+                result = _thrown(stream)
+            else:
+                result = next(stream, None)
     finally:
+        stream.close()
         bar.close()
     return rows
+
+
+def _thrown(stream: Generator) -> RunResult | None:
+    """Throw KeyboardInterrupt into ``stream`` at its yield; return what it yields next (a run
+    that had already finished), or let the interrupt through when it has nothing left."""
+    try:
+        return stream.throw(KeyboardInterrupt())
+    except StopIteration:
+        raise KeyboardInterrupt from None
+
+
+@contextlib.contextmanager
+def _deferred_interrupts() -> Iterator[list[int]]:
+    """Hold SIGINT and SIGTERM while the block runs (in the main thread only); the list gets
+    the signals that arrived, for the caller to act on afterwards. Ignored signals stay ignored."""
+    received: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield received
+        return
+    previous = {}
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(signum) not in (signal.SIG_IGN, None):
+            previous[signum] = signal.signal(signum, lambda number, frame: received.append(number))
+    try:
+        yield received
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def _one(data: TrainingData, spec: RunSpec, settings: TrainSettings, progress: bool = False, threads: int | None = None) -> RunResult:
@@ -254,28 +299,77 @@ def _local(data: TrainingData, todo: list[RunSpec], settings: TrainSettings, wor
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     threads = threads or max(1, (os.cpu_count() or 1) // workers)
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker, initargs=(data.root, threads))
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker,
+                               initargs=(data.root, threads, os.getpid()))
+    ready: list = []
     try:
         pending = {pool.submit(_worker_run, spec, settings) for spec in todo}
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                yield future.result()
+        while pending or ready:
+            if not ready:
+                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                ready.extend(finished)
+            yield ready.pop(0).result()
+    except KeyboardInterrupt:
+        _stop_workers(pool)
+        # a finished run is never lost: hand over every run whose result came back, then stop
+        for future in ready + [f for f in pending if f.done() and not f.cancelled() and f.exception() is None]:
+            yield future.result()
+        raise
     except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
+        _stop_workers(pool)
         raise
     pool.shutdown()
+
+
+def _stop_workers(pool) -> None:
+    """Cancel the runs not started and end the worker processes now (their runs are lost)."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    manager = getattr(pool, "_executor_manager_thread", None)
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            process.terminate()
+    for process in processes:
+        with contextlib.suppress(OSError, ValueError, AttributeError, AssertionError):
+            process.join(5)
+    if manager is not None:
+        manager.join(5)  # it closes the pool's queues (and their semaphores) once it sees the workers gone
 
 
 _WORKER_DATA: TrainingData | None = None
 
 
-def _init_worker(root: str, threads: int) -> None:
+def _init_worker(root: str, threads: int, parent: int) -> None:
     import torch
 
     global _WORKER_DATA
+    from tqdm.std import tqdm
+
+    _die_with_parent(parent)
+    # tqdm's default lock is a named multiprocessing semaphore; a worker that is ended
+    # (interrupt, or its driver killed) would leak it, and Python's resource tracker warns
+    tqdm.set_lock(threading.RLock())
     torch.set_num_threads(threads)
     _WORKER_DATA = load_training_data(root)
+
+
+def _die_with_parent(parent: int) -> None:
+    """End this worker process as soon as ``parent`` (the sweep driver) is gone, however it
+    died: PR_SET_PDEATHSIG on Linux, and everywhere a daemon thread watching the parent pid."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the driver died before the line above took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="snnmap-parent-watch", daemon=True).start()
 
 
 def _worker_run(spec: RunSpec, settings: TrainSettings) -> RunResult:
