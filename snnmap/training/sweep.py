@@ -25,7 +25,8 @@ changes); an interrupted driver (Ctrl-C, SIGTERM) stops its workers, saves every
 had already finished and then raises :class:`KeyboardInterrupt`; a save is never cut in
 half by an interrupt. ``ray`` submits each run as a Ray task (``num_cpus=1``) to the cluster at
 ``address`` or to a local Ray started with ``num_cpus=workers`` (default: all cores) and
-no dashboard; the data travel through the object store and the trained models come back
+no dashboard (an ``address`` that does not answer within :data:`RAY_CONNECT_TIMEOUT_S`
+is an error); the data travel through the object store and the trained models come back
 to the driver, so the cluster needs snnmap installed but no shared file system.
 """
 
@@ -36,6 +37,7 @@ import io
 import json
 import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -55,6 +57,7 @@ from snnmap.training.train import RunResult, RunSpec, TrainSettings
 FORMAT = "snnmap-sweep"
 VERSION = 1
 EXECUTORS = ("local", "ray")
+RAY_CONNECT_TIMEOUT_S = 5.0  # how long a Ray --address may take to accept a connection
 RUN_COLUMNS = (
     "run_id", "model", "gain", "alpha", "fold", "folds", "test_mse", "train_loss", "error_rate", "spurious_rate",
     "missed_rate", "test_frames", "synaptic_ops_per_frame", "fc2_macs_per_frame", "elapsed_s", "device",
@@ -385,6 +388,8 @@ def _ray(data: TrainingData, todo: list[RunSpec], settings: TrainSettings, worke
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     started = not ray.is_initialized()
     if started:
+        if address:
+            _check_reachable(address)
         try:
             if address:
                 ray.init(address=address, logging_level="ERROR", log_to_driver=False)
@@ -405,6 +410,22 @@ def _ray(data: TrainingData, todo: list[RunSpec], settings: TrainSettings, worke
     finally:
         if started:
             ray.shutdown()
+
+
+def _check_reachable(address: str, timeout: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """Refuse a Ray ``host:port`` (or ``ray://host:port``) that does not accept a TCP connection
+    within ``timeout`` seconds: ray.init itself retries such an address for many minutes.
+    Other forms (``auto``, ``local``) are left to Ray."""
+    hostport = address.split("://", 1)[1] if "://" in address else address
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        reason = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or type(exc).__name__).lower()
+        raise SnnmapError(f"cannot reach Ray at {address} ({reason} within {timeout:g} s); start the cluster there ('ray start --head'), "
+                          "fix --address, or leave --address out to start a local Ray") from None
 
 
 def parse_alphas(text: str) -> tuple[float, ...]:
