@@ -24,12 +24,18 @@ from snnmap.ir.graph import Graph
 from snnmap.ir.serialize import save_graph
 
 
-@contextlib.contextmanager
-def staged_dir(outdir: Path) -> Iterator[Path]:
-    """A temporary folder beside ``outdir`` that replaces it when the block succeeds."""
+def _writable_dir(outdir: str | Path) -> Path:
+    """``outdir`` as a Path, refused when it exists and is not a folder."""
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
         raise SnnmapError(f"{outdir} exists and is not a folder; choose another -o OUTDIR")
+    return outdir
+
+
+@contextlib.contextmanager
+def staged_dir(outdir: Path) -> Iterator[Path]:
+    """A temporary folder beside ``outdir`` that replaces it when the block succeeds."""
+    outdir = _writable_dir(outdir)
     staging = staging_dir(outdir)
     try:
         yield staging
@@ -54,6 +60,7 @@ def compile_to_dir(graph: Graph, target_name: str, calibration: Mapping[str, np.
     from snnmap.reports.cost import cost_report, write_report
     from snnmap.sim import simulate
 
+    _writable_dir(outdir)  # before the compile, not after it
     target = load_target(target_name)
     compiled = compile_graph(graph, target, calibration, seed=seed, progress=progress)
     trace = simulate(compiled.program, evaluation)
