@@ -105,6 +105,7 @@ def test_load_rejects_unknown_ops(tmp_path):
     ir.save_graph(chain(("relu", ir.ReLU())), tmp_path / "g")
     doc = json.loads((tmp_path / "g.json").read_text())
     doc["nodes"][1]["op"] = "Sigmoid"
+    del doc["json_sha256"]  # as a file from before the checksum, so that the op check is reached
     (tmp_path / "g.json").write_text(json.dumps(doc))
     with pytest.raises(SnnmapError, match="unknown op 'Sigmoid'"):
         ir.load_graph(tmp_path / "g")
