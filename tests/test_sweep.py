@@ -203,6 +203,6 @@ def test_sweep_on_a_local_ray_instance(data_dir, tmp_path):
 def test_an_unreachable_ray_address_is_a_quick_one_line_error(data_dir, tmp_path):
     pytest.importorskip("ray", reason="ray is not installed (pip install 'snnmap[ray]')")
     start = time.monotonic()
-    with pytest.raises(SnnmapError, match=r"cannot reach Ray at 127\.0\.0\.1:1 \(.* within 5 s\); .*--address") as info:
+    with pytest.raises(SnnmapError, match=r"cannot reach Ray at 127\.0\.0\.1:1 \(connection refused\); .*--address") as info:
         run_sweep(data_dir, tmp_path / "r", PLAN, TINY, executor="ray", address="127.0.0.1:1", progress=False)
     assert time.monotonic() - start < 60 and "\n" not in str(info.value)

@@ -233,6 +233,8 @@ def run_sweep(
         import warnings
 
         warnings.warn("alpha 1 with gain 1-alpha has zero input gain: that SNN never fires and always outputs -1; use --gain 1 for the integrate-and-fire limit", stacklevel=2)
+    if executor == "ray" and address:
+        _check_reachable(address)  # before the progress bar, so that the error is the only line
     bar = tqdm(total=len(todo), desc="sweep runs", unit="run", disable=not progress)
     stream = {"local": _local, "ray": _ray}[executor](data, todo, settings, workers, address, progress, threads)
     try:
@@ -388,8 +390,6 @@ def _ray(data: TrainingData, todo: list[RunSpec], settings: TrainSettings, worke
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     started = not ray.is_initialized()
     if started:
-        if address:
-            _check_reachable(address)
         try:
             if address:
                 ray.init(address=address, logging_level="ERROR", log_to_driver=False)
@@ -423,8 +423,8 @@ def _check_reachable(address: str, timeout: float = RAY_CONNECT_TIMEOUT_S) -> No
     try:
         socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
     except OSError as exc:
-        reason = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or type(exc).__name__).lower()
-        raise SnnmapError(f"cannot reach Ray at {address} ({reason} within {timeout:g} s); start the cluster there ('ray start --head'), "
+        reason = f"no answer within {timeout:g} s" if isinstance(exc, TimeoutError) else (exc.strerror or type(exc).__name__).lower()
+        raise SnnmapError(f"cannot reach Ray at {address} ({reason}); start the cluster there ('ray start --head'), "
                           "fix --address, or leave --address out to start a local Ray") from None
 
 
