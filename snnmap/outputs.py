@@ -24,12 +24,18 @@ from snnmap.ir.graph import Graph
 from snnmap.ir.serialize import save_graph
 
 
-@contextlib.contextmanager
-def staged_dir(outdir: Path) -> Iterator[Path]:
-    """A temporary folder beside ``outdir`` that replaces it when the block succeeds."""
+def _writable_dir(outdir: str | Path) -> Path:
+    """``outdir`` as a Path, refused when it exists and is not a folder."""
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
         raise SnnmapError(f"{outdir} exists and is not a folder; choose another -o OUTDIR")
+    return outdir
+
+
+@contextlib.contextmanager
+def staged_dir(outdir: Path) -> Iterator[Path]:
+    """A temporary folder beside ``outdir`` that replaces it when the block succeeds."""
+    outdir = _writable_dir(outdir)
     staging = staging_dir(outdir)
     try:
         yield staging
@@ -54,6 +60,7 @@ def compile_to_dir(graph: Graph, target_name: str, calibration: Mapping[str, np.
     from snnmap.reports.cost import cost_report, write_report
     from snnmap.sim import simulate
 
+    _writable_dir(outdir)  # before the compile, not after it
     target = load_target(target_name)
     compiled = compile_graph(graph, target, calibration, seed=seed, progress=progress)
     trace = simulate(compiled.program, evaluation)
@@ -64,9 +71,23 @@ def compile_to_dir(graph: Graph, target_name: str, calibration: Mapping[str, np.
         save_graph(graph, staging / "graph")
         table = compiled.quantization
         atomic_write(staging / "quantization.csv", lambda h: table.to_csv(h, index=False), mode="w")
-        atomic_write(staging / "quantization.md", lambda h: h.write("# Float versus quantized (calibration inputs)\n\n" + table.to_markdown(index=False, floatfmt=".4g") + "\n"), mode="w")
+        text = "# Float versus quantized (calibration inputs)\n\n" + silence_note(table, set(compiled.qgraph.outputs.values())) + table.to_markdown(index=False, floatfmt=".4g") + "\n"
+        atomic_write(staging / "quantization.md", lambda h: h.write(text), mode="w")
         write_report(report, staging)
     return report
+
+
+def silence_note(table, outputs: set[str]) -> str:
+    """The warning paragraph that opens ``quantization.md`` when layers are silent (no float
+    or quantized spike on any calibration frame, the table's ``silent`` column), else ""."""
+    silent = [str(n) for n in table.loc[table["silent"].astype(bool), "population"]] if "silent" in table else []
+    if not silent:
+        return ""
+    dead = [n for n in silent if n in outputs]
+    head = (f"the network is (nearly) silent: its output {', '.join(dead)} never fires on the calibration frames, "
+            "so the spike agreement of 1 and command MSE of 0 below mean nothing. " if dead else "")
+    return (f"> **Warning:** {head}Silent layers (no spike on any calibration frame, float or quantized): {', '.join(silent)}. "
+            "Train the model (`snnmap train`) or calibrate on real frames (`--input FILE`).\n\n")
 
 
 def _vendor_simulators() -> dict[str, Callable]:
