@@ -20,12 +20,11 @@ import multiprocessing
 import os
 import signal
 import sys
-import threading
-import time
 from pathlib import Path
 from typing import Any
 
 from snnmap.errors import SnnmapError
+from snnmap.processes import die_with_parent
 from snnmap.verify import Verdict, combine
 
 _WORKER: dict[str, Any] = {}  # a worker's program, qgraph, comparison function and dataset root
@@ -45,33 +44,10 @@ def _load(outdir: str, against: str, root: str) -> None:
                    layers=[pop.name for pop in program.populations], size=grid_size(root))
 
 
-def _watch_parent(parent: int) -> None:
-    """Exit this process, quietly, as soon as its parent ``parent`` is gone (it is re-parented)."""
-    while os.getppid() == parent:
-        time.sleep(0.2)
-    os._exit(1)
-
-
-def _exit_with_parent(parent: int) -> None:
-    """Leave when the parent dies, even if it is killed: on Linux the kernel sends SIGTERM at once
-    (prctl PR_SET_PDEATHSIG; the pool creates workers from the main thread, which lives as long as
-    the parent); everywhere a daemon thread polls the parent's id."""
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
-        except (OSError, AttributeError):
-            pass
-    if os.getppid() != parent:  # it died before we asked
-        os._exit(1)
-    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
-
-
 def _init_worker(outdir: str, against: str, root: str, threads: int, parent: int) -> None:
     """Pool initializer: ignore SIGINT, leave with the parent, ``threads`` torch threads, load the program."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _exit_with_parent(parent)
+    die_with_parent(parent)
     import torch
 
     torch.set_num_threads(threads)

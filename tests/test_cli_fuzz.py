@@ -2,8 +2,6 @@
 ``snnmap: error:`` line (no traceback, no Python names as the fix) and leaves the working directory
 as it found it."""
 
-import hashlib
-import io
 import json
 import re
 import shutil

@@ -312,7 +312,6 @@ def test_the_next_compile_removes_what_a_killed_compile_left(tiny_model, tmp_pat
 
 def test_messages_name_cli_commands_not_python(tiny_compiled, dataset_dir, tmp_path, capsys):
     """Each of these used to advise a Python function or argument."""
-    import shutil
 
     (tmp_path / "d").mkdir()
     (tmp_path / "d" / "keep").write_text("x")
@@ -361,7 +360,6 @@ def test_compiled_arrays_holding_objects_are_not_called_pickled(tiny_compiled, t
     import hashlib
     import io
     import json
-    import shutil
 
     import numpy as np
 

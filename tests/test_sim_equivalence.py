@@ -17,7 +17,7 @@ from snnmap.hw_models.conformance import check_conformance, check_current_confor
 from snnmap import SnnmapError
 from snnmap.ir import nodes as ir
 from snnmap.ir.graph import Edge, Graph
-from snnmap.reference import integer_current, integer_step, run_reference
+from snnmap.reference import integer_current, integer_step
 from snnmap.sim import simulate
 from snnmap.sim.neuron import current_step, neuron_step
 from conftest import assert_bit_exact, examples

@@ -187,7 +187,7 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table from /proc")
 def test_workers_exit_when_verify_is_killed(compiled, tmp_path):
-    assert main(["data", "generate", "-o", str(tmp_path / "many"), "--sequences", "12", "--seed", "2"]) == 0
+    assert main(["data", "generate", "-o", str(tmp_path / "many"), "--sequences", "30", "--seed", "2"]) == 0
     proc = subprocess.Popen([sys.executable, "-m", "snnmap", "verify", str(compiled), "--input", str(tmp_path / "many"), "--workers", "2"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
@@ -195,7 +195,7 @@ def test_workers_exit_when_verify_is_killed(compiled, tmp_path):
         while len(workers := [c for c in _children(proc.pid) if b"spawn_main" in _cmdline(c)]) < 2:
             assert proc.poll() is None and time.monotonic() < deadline, "verify ended before its workers started"
             time.sleep(0.1)
-        time.sleep(4)  # the workers are initialised and verifying
+        time.sleep(1.0)  # initialising or verifying: either way they must end with the parent
         assert proc.poll() is None, "verify finished before it could be killed; give it more work"
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()

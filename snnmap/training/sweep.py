@@ -38,9 +38,7 @@ import json
 import os
 import signal
 import socket
-import sys
 import threading
-import time
 from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +48,7 @@ import numpy as np
 from snnmap.atomic import atomic_write
 from snnmap.errors import SnnmapError
 from snnmap.nn import GAINS
+from snnmap.processes import die_with_parent
 from snnmap.training import train as _train
 from snnmap.training.data import TrainingData, load_training_data
 from snnmap.training.train import RunResult, RunSpec, TrainSettings
@@ -350,31 +349,12 @@ def _init_worker(root: str, threads: int, parent: int) -> None:
     global _WORKER_DATA
     from tqdm.std import tqdm
 
-    _die_with_parent(parent)
+    die_with_parent(parent)
     # tqdm's default lock is a named multiprocessing semaphore; a worker that is ended
     # (interrupt, or its driver killed) would leak it, and Python's resource tracker warns
     tqdm.set_lock(threading.RLock())
     torch.set_num_threads(threads)
     _WORKER_DATA = load_training_data(root)
-
-
-def _die_with_parent(parent: int) -> None:
-    """End this worker process as soon as ``parent`` (the sweep driver) is gone, however it
-    died: PR_SET_PDEATHSIG on Linux, and everywhere a daemon thread watching the parent pid."""
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):
-            import ctypes
-
-            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
-    if os.getppid() != parent:  # the driver died before the line above took effect
-        os._exit(1)
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(0.5)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="snnmap-parent-watch", daemon=True).start()
 
 
 def _worker_run(spec: RunSpec, settings: TrainSettings) -> RunResult:

@@ -1,0 +1,30 @@
+"""Worker processes that never outlive the command that started them."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+import time
+
+
+def die_with_parent(parent: int) -> None:
+    """End this worker as soon as ``parent`` is gone, however it died (SIGKILL included): on
+    Linux the kernel sends SIGKILL at once (prctl PR_SET_PDEATHSIG), and everywhere a daemon
+    thread that polls the parent's pid exits the process when it is re-parented."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the parent died before the line above took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.2)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="snnmap-parent-watch", daemon=True).start()
