@@ -41,4 +41,9 @@ def layer_table(graph: Graph) -> pd.DataFrame:
 
 
 def totals(table: pd.DataFrame) -> dict[str, int]:
-    return {key: int(table[key].sum()) for key in ("neurons", "parameters", "synapses")}
+    """Neurons (LIF and LI layers), parameters and synapses summed, and ``pool_neurons``: the
+    OR neurons the hardware path lowers each max pool to (one per pooled output)."""
+    sums = {key: int(table[key].sum()) for key in ("neurons", "parameters", "synapses")}
+    pools = table[table["type"] == "MaxPool2d"]["output_shape"]
+    sums["pool_neurons"] = int(sum(np.prod([int(d) for d in shape.split("x")]) for shape in pools))
+    return sums

@@ -145,10 +145,22 @@ SUMMARY_TOTALS = (("neurons", "neurons"), ("synapses", "synapses"), ("cores", "c
 SUMMARY_LAYERS = ["layer", "neurons", "synapses", "cores", "sops_per_step", "cnn_macs_per_step", "energy_pj"]
 
 
+def number(value) -> str:
+    """One format for every figure a person reads: whole numbers with thousands separators
+    (59,202; 2,236,776), others to four significant digits (374.6, 0.2375), large ones rounded (1,701,110)."""
+    value = float(value)
+    if value.is_integer() or abs(value) >= 1000:
+        return f"{round(value):,}"
+    return f"{value:.4g}"
+
+
 def compile_summary(report) -> str:
     """The short table ``snnmap compile`` prints: headline totals and one row per layer."""
     t = report.totals
-    head = f"{t['model'] or 'model'} on {t['target']}: alpha {t['alpha']}, gain {t['gain']}, {t['frames']} frames simulated\n\n"
-    totals = "\n".join(f"| {label} | {t[key]:,.6g} |" for key, label in SUMMARY_TOTALS if t[key] is not None)
-    layers = report.layers[SUMMARY_LAYERS].to_markdown(index=False, floatfmt=",.6g")
-    return f"{head}| total | value |\n|:--|--:|\n{totals}\n\n{layers}"
+    alpha = "" if t["alpha"] is None else f"alpha {t['alpha']:g}, "
+    head = f"{t['model'] or 'model'} on {t['target']}: {alpha}gain {t['gain']}, {t['frames']:,} frames simulated\n\n"
+    totals = "\n".join(f"| {label} | {number(t[key])} |" for key, label in SUMMARY_TOTALS if t[key] is not None)
+    layers = report.layers[SUMMARY_LAYERS].copy()
+    numeric = [c for c in SUMMARY_LAYERS if c != "layer"]
+    layers[numeric] = layers[numeric].map(lambda v: "" if v is None or v != v else number(v))
+    return f"{head}| total | value |\n|:--|--:|\n{totals}\n\n{layers.to_markdown(index=False, colalign=('left',) + ('right',) * len(numeric), disable_numparse=True)}"

@@ -43,6 +43,16 @@ def test_inspect_table(tmp_path, capsys):
     assert "| conv1 " in out and "Tanh" in out and "totals: neurons" in out
 
 
+def test_inspect_says_what_it_counts_in_one_number_format(tmp_path, capsys):
+    """No 'nan' for layers without a leak, thousands separators, and the neuron count that compile reports too."""
+    assert main(["new", "lidar-snn", "--alpha", "0.9", "-o", str(tmp_path / "s.pt")]) == 0
+    capsys.readouterr()
+    assert main(["inspect", str(tmp_path / "s.pt")]) == 0
+    out = capsys.readouterr().out
+    assert "nan" not in out and "0.8999" not in out and "| conv1_lif  | LIF       | 8x59x59       | 8x59x59        |    27,848 |" in out
+    assert "neurons 47,770 (LIF and LI; on hardware each max pool adds its OR neurons, 11,432, so 'snnmap compile' counts 59,202)" in out
+
+
 def test_new_is_seeded(tmp_path):
     for name in ("a", "b"):
         main(["new", "lidar-snn", "--seed", "4", "--gain", "1", "-o", str(tmp_path / f"{name}.pt")])

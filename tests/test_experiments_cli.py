@@ -30,7 +30,8 @@ def test_train_writes_a_model_with_its_metrics(data_dir, tmp_path, capsys):
     args = ["train", "--data", str(data_dir), "--model", "lidar-snn", "--alpha", "0.7", "--gain", "1", "--epochs", "1",
             "--fold", "1", "--folds", "3", "--window", "10", "--device", "cpu", "-o", str(path)]
     assert main(args) == 0
-    assert "test MSE" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "test MSE" in out and ", 1 epoch in " in out
     model = load_model(path)
     m = model.metadata
     assert model.alpha == 0.7 and m["fold"] == 1 and len(m["train_loss"]) == 1 and m["test_sequences"] and m["train_sequences"]

@@ -95,3 +95,4 @@ def test_demo_compiles_verifies_and_reports(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "bit-exact: yes" in out and "SOPs per frame" in out
     assert (tmp_path / "demo" / "report.md").is_file()
+    assert "e+0" not in out and "| synapses | 2,236,936 |" in out and "|          10,674 |" in out and "alpha 0.6, gain 1-alpha" in out  # one number format

@@ -26,6 +26,9 @@ def cmd_new(args: argparse.Namespace) -> int:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from snnmap.outputs import number
     from snnmap.reports.layers import layer_table, totals
 
     graph = graph_from_args(args)
@@ -38,8 +41,14 @@ def cmd_inspect(args: argparse.Namespace) -> int:
         return 0
     leak = f", alpha {summary['alpha']:g}, gain {summary['gain']}" if summary["alpha"] is not None else ""
     print(f"{summary['file']}: {summary['model']}{leak}\n")
-    print(table.to_markdown(index=False, floatfmt="g", missingval=""))
-    print("\ntotals: " + ", ".join(f"{k} {v:,}" for k, v in totals(table).items()))
+    shown = table.assign(alpha=table["alpha"].map(lambda a: "" if pd.isna(a) else f"{a:g}"),
+                         **{c: table[c].map(number) for c in ("neurons", "parameters", "synapses")})
+    print(shown.to_markdown(index=False, colalign=("left", "left", "left", "left", "right", "right", "right", "right"), disable_numparse=True))
+    counts = totals(table)
+    print(f"\ntotals: neurons {counts['neurons']:,} (LIF and LI; on hardware each max pool adds its OR neurons, "
+          f"{counts['pool_neurons']:,}, so 'snnmap compile' counts {counts['neurons'] + counts['pool_neurons']:,}), "
+          f"parameters {counts['parameters']:,}, synapses {counts['synapses']:,} (every weight; compile charges those on "
+          "real-valued inputs as MACs)")
     return 0
 
 

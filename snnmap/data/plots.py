@@ -74,12 +74,18 @@ def plot_trajectories(dataset: Dataset, path: str | os.PathLike) -> Path:
                 ax.plot([ax_, bx], [ay, by], color="0.4", lw=1)
             for ax_, ay, bx, by in arena.wall_segments():
                 ax.plot([ax_, bx], [ay, by], color="saddlebrown", lw=4, solid_capstyle="butt")
-            ax.plot(*arena.start, "go", ms=6)
-            ax.plot(*arena.goal, "r*", ms=10)
+            ax.plot([], [], color="saddlebrown", lw=4, label="walls")
+            ax.plot(*arena.start, "go", ms=6, label="start")
+            ax.plot(*arena.goal, "r*", ms=10, label="goal")
+        truth = False
         for seq in (s for s in dataset if s.configuration == name):
-            (line,) = ax.plot(seq.states[:, 0], seq.states[:, 1], lw=1)
+            (line,) = ax.plot(seq.states[:, 0], seq.states[:, 1], lw=1, label=seq.name)
             if seq.truth is not None:
+                truth = True
                 ax.plot(seq.truth[:, 0], seq.truth[:, 1], ":", lw=0.8, color=line.get_color())
+        if truth:
+            ax.plot([], [], ":", color="0.3", lw=0.8, label="true pose (dotted)")
+        ax.legend(fontsize=5, loc="best", ncol=2)
         ax.set_title(name, fontsize=9)
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)", fontsize=8)

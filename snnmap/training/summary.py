@@ -266,6 +266,9 @@ def plot_traces(results: Path, runs: pd.DataFrame, table: pd.DataFrame, gain: st
             ax.plot(frames[wrong], output[wrong, col], "rx", ms=4, label="spurious")
             ax.set_ylim(-1.3, 1.3)
             ax.set_title(f"{title}: {channel} motor, {name}", fontsize=8)
+            ax.set_ylabel("command (+1 forward, -1 back)", fontsize=7)
+            if row == len(panels) - 1:
+                ax.set_xlabel("frame (10 per s)", fontsize=7)
             ax.tick_params(labelsize=7)
             if row == 0 and col == 0:
                 ax.legend(fontsize=6, loc="lower right")
