@@ -198,3 +198,15 @@ def test_a_missing_xylosim_is_one_line_saying_how_to_install_it(monkeypatch, rng
     monkeypatch.setitem(sys.modules, "xylosim.v2", None)
     with pytest.raises(SnnmapError, match=r"xylosim is not installed; pip install 'snnmap\[xylo\]'"):
         run_xylosim(xylo_configuration(compiled.qgraph), np.zeros((3, 4), np.int64))
+
+
+def test_networks_xylo_cannot_hold_are_one_line_errors(rng):
+    f = lambda v: np.asarray(v, np.float32)  # noqa: E731
+    direct = Graph({"x": ir.Input((4,)), "fc": ir.Linear(rng.standard_normal((2, 4)).astype(np.float32)),
+                    "output": ir.LIF(f(0.5), f(1.0), f(1.0), alpha_syn=f(0.5)), "y": ir.Output()},
+                   [Edge("x", "fc"), Edge("fc", "output"), Edge("output", "y")])
+    with pytest.raises(SnnmapError, match="Xylo's outputs read hidden neurons only"):
+        xylo_configuration(_compile(direct, rng, 4).qgraph)
+    plain = compile_graph(xylo_network(rng, 4, 8, 2, False, False), load_target("generic-core"), {"x": np.ones((4, 1, 4), np.float32)})
+    with pytest.raises(SnnmapError, match="not a LIF with a synaptic current; Xylo neurons are current-based"):
+        xylo_configuration(dataclasses.replace(plain.qgraph, populations={k: dataclasses.replace(v, current_decay=None) for k, v in plain.qgraph.populations.items()}))

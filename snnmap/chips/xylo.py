@@ -85,9 +85,9 @@ def xylo_configuration(qgraph: QGraph) -> XyloConfiguration:
     for p in qgraph.projections:
         if p.op != "linear":
             raise SnnmapError(f"layer {p.layer!r} is not fully connected; Xylo takes Linear weights only")
-        memory = "in" if p.src in qgraph.inputs else "out" if p.dst == output else "rec"
-        if p.src == output or (memory == "out" and p.src in qgraph.inputs):
+        if p.src == output or (p.dst == output and p.src in qgraph.inputs):
             raise SnnmapError(f"projection {p.name!r} reads {p.src!r}; Xylo's outputs read hidden neurons only and feed nothing")
+        memory = "in" if p.src in qgraph.inputs else "out" if p.dst == output else "rec"
         shifts[memory].add(p.shift)
         columns = np.arange(p.weight.shape[1]) if p.src_index is None else p.src_index
         pre = columns + (first[p.src] if memory != "in" else 0)
