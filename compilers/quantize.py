@@ -16,7 +16,10 @@ projection keeps :math:`e - e_p` more bits than under one shared exponent. A CUB
 register holds :math:`M g I` (the same units as the membrane, so the weights serve both)
 and its decay is the fixed-point :math:`\alpha_{syn}`; its peak counts in the headroom. Dense (real-valued)
 inputs become ``round(x * 2**m)`` in :data:`DENSE_INPUT_BITS` bits, and their
-projections shift by ``e_p - m``.
+projections shift by ``e_p - m``. Where the current leaks the step's input before the
+membrane reads it (``current_update = "add_then_leak"``) the weights carry a further
+:math:`1/\alpha_{syn}`, and a bias the target adds to the membrane is the float bias's
+steady state after the current's filter, :math:`g b / (1 - \alpha_{syn})`.
 """
 
 from __future__ import annotations
@@ -194,9 +197,11 @@ def _membrane_bias_gain(spec: NeuronSpec, pop: Population) -> float:
     the current gain (the membrane bias does not pass the register); exact without a current."""
     if spec.bias_target != "membrane":
         return 1.0
-    if pop.alpha_syn >= 1.0 and np.any(pop.bias):
-        raise QuantizationError(f"LIF {pop.name!r}: its bias feeds a current without leak (a ramp), which a membrane bias cannot "
-                                "reproduce; remove the bias or give the current a leak (alpha_syn < 1)")
+    if pop.alpha_syn >= 1.0:
+        if np.any(pop.bias):
+            raise QuantizationError(f"LIF {pop.name!r}: its bias feeds a current without leak (a ramp), which a membrane bias cannot "
+                                    "reproduce; remove the bias or give the current a leak (alpha_syn < 1)")
+        return 1.0  # no bias to convert
     return 1.0 / ((1.0 - pop.alpha_syn) * _current_gain(spec, pop))
 
 

@@ -210,3 +210,20 @@ def test_networks_xylo_cannot_hold_are_one_line_errors(rng):
     plain = compile_graph(xylo_network(rng, 4, 8, 2, False, False), load_target("generic-core"), {"x": np.ones((4, 1, 4), np.float32)})
     with pytest.raises(SnnmapError, match="not a LIF with a synaptic current; Xylo neurons are current-based"):
         xylo_configuration(dataclasses.replace(plain.qgraph, populations={k: dataclasses.replace(v, current_decay=None) for k, v in plain.qgraph.populations.items()}))
+
+
+def test_an_integrating_current_with_a_bias_is_refused_and_without_one_compiles(rng):
+    f = lambda v: np.asarray(v, np.float32)  # noqa: E731
+    for bias, ok in ((None, True), (np.full(3, 0.1, np.float32), False)):
+        graph = Graph({"x": ir.Input((4,)), "fc_in": ir.Linear(rng.standard_normal((3, 4)).astype(np.float32), bias),
+                       "hidden": ir.LIF(f(0.5), f(1.0), f(1.0), alpha_syn=f(1.0)), "fc_out": ir.Linear(rng.standard_normal((2, 3)).astype(np.float32)),
+                       "output": _cuba(rng, 2), "y": ir.Output()},
+                      [Edge("x", "fc_in"), Edge("fc_in", "hidden"), Edge("hidden", "fc_out"), Edge("fc_out", "output"), Edge("output", "y")])
+        base = xylo_like_target()
+        multiplicative = dataclasses.replace(base, neuron=dataclasses.replace(base.neuron, decay="multiplicative", decay_bits=12))
+        calibration = {"x": rng.integers(0, 4, (10, 1, 4)).astype(np.float32)}
+        if ok:
+            compile_graph(graph, multiplicative, calibration)
+        else:
+            with pytest.raises(SnnmapError, match="'hidden': its bias feeds a current without leak"):
+                compile_graph(graph, multiplicative, calibration)
