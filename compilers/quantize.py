@@ -177,7 +177,7 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
             weight = np.rint(p.weight * _channel_column(factor, p.weight.shape))
         weight = np.clip(weight, spec.weight_min, spec.weight_max)
         if live.any() and not weight.any():
-            raise QuantizationError(_all_zeros(p, pop, spec))
+            raise QuantizationError(_all_zeros(p, pop, spec, ports.get(p.src)))
         source = ports.get(p.src)
         shift = own - (source.scale_exponent if source is not None and source.encoding == "dense" else 0)
         quantized.append(p.with_weight(weight, shift))
@@ -219,8 +219,12 @@ def _own_exponent(p: Projection, shared: int, units: np.ndarray, channels: int, 
     return max(0, shared - max(0, spare))
 
 
-def _all_zeros(p: Projection, pop: Population, spec: NeuronSpec) -> str:
+def _all_zeros(p: Projection, pop: Population, spec: NeuronSpec, source: InputPort | None) -> str:
     problem = f"layer {p.name!r} quantizes to all zeros on {spec.weight_bits}-bit weights: "
+    if source is not None and source.encoding == "dense":
+        peak = (2 ** (DENSE_INPUT_BITS - 1) - 1) / 2.0**source.scale_exponent
+        return problem + (f"its real-valued input {source.name!r} reaches about {10.0 ** round(math.log10(peak)):.0e} on the calibration frames, which makes the "
+                          f"membrane of {pop.name!r} too coarse for its weights; check that input's values and units (--input)")
     if spec.weight_exponent == "projection":
         return problem + (f"its weights stay below half an integer membrane unit of {pop.name!r} even at weight exponent 0 "
                           "(the membrane scale is bounded by the threshold, the bias and the calibrated peak); "

@@ -201,3 +201,9 @@ def test_a_version_1_program_with_one_exponent_per_population_still_loads(paper_
     small = {k: v[:3] for k, v in paper_frames.items()}
     a, b = simulate(loaded, small), simulate(program, small)
     assert all(np.array_equal(a.spikes[n], b.spikes[n]) for n in a.spikes)
+
+
+def test_a_huge_real_valued_input_is_named_as_the_cause():
+    spiking = lower(_single_lif_graph(np.ones((1, 3))), {"x": "dense"})
+    with pytest.raises(QuantizationError, match=r"layer 'fc' .*its real-valued input 'x' reaches about 1e\+30 .*check that input's values"):
+        quantize(spiking, load_target("generic-core"), {"x": np.full((3, 1, 3), 1e30, np.float32)})
