@@ -157,7 +157,8 @@ def _fill(qgraph: QGraph, index: NeuronIndex, target: Target, order: np.ndarray,
         fits = (axons <= core.max_input_axons) & (memory <= core.synapse_memory_bits)
         take = int(np.argmin(fits)) if not fits.all() else stop - start
         if take == stop - start:
-            core_limit.append("neurons" if stop - start == int(cap[start]) else "none")
+            capped = stop - start == int(cap[start])
+            core_limit.append("none" if not capped else "neurons" if int(cap[start]) == core.neurons_per_core else "fan-out")
         else:
             core_limit.append("input axons" if axons[take] > core.max_input_axons else "synapse memory")
         if take == 0:
@@ -179,11 +180,14 @@ def _fill(qgraph: QGraph, index: NeuronIndex, target: Target, order: np.ndarray,
         biggest = int(np.argmax(per_layer))
         limits = [core_limit[c] for c in np.flatnonzero(layer_of_core == biggest)]
         limit = max(set(limits), key=limits.count)
+        binding = {"fan-out": "the fan-out budget (core.max_fanout routing entries and core.routing_memory_bits per core: each "
+                              "core's neurons may reach only so many cores, so fewer neurons fit)"}.get(limit, f"{limit} per core")
+        fix = ("use a target with more fan-out (core.max_fanout, core.routing_memory_bits) or narrow the layers it feeds" if limit == "fan-out"
+               else "allow more chips (chip.max_chips), use larger cores, or shrink the largest layers")
         raise PartitionError(
             f"the network needs {cores:,} cores but {target.name} offers {target.chip.max_cores:,} "
             f"({target.chip.max_chips} chip{'s' if target.chip.max_chips > 1 else ''} x {target.chip.cores_per_chip} cores); layer "
-            f"{names[biggest]!r} alone takes {int(per_layer[biggest]):,}, limited by {limit} per core; allow more chips (chip.max_chips), "
-            "use larger cores, or shrink the largest layers")
+            f"{names[biggest]!r} alone takes {int(per_layer[biggest]):,}, limited by {binding}; {fix}")
     return _Fill(assignment, np.array(core_axons), np.array(core_synapses), core_limit)
 
 

@@ -181,6 +181,10 @@ def test_fan_out_budget_shrinks_the_cores_of_the_layer_that_reaches_too_far():
     assert np.unique(compiled.program.core_of[a.offset:a.offset + a.size]).size >= 2
     with pytest.raises(PartitionError, match="routing entries"):
         compile_graph(graph, _shrunk(neurons_per_core=8, max_fanout=4), {"x": np.ones((2, 1, 8), np.float32)})
+    few_cores = dataclasses.replace(target, chip=dataclasses.replace(target.chip, cores_per_chip=10, max_chips=1))
+    with pytest.raises(PartitionError, match=r"limited by the fan-out budget .*use a target with more fan-out \(core.max_fanout"):
+        compile_graph(graph, dataclasses.replace(few_cores, core=dataclasses.replace(few_cores.core, max_fanout=12)),
+                      {"x": (rng.random((4, 1, 8)) < 0.5).astype(np.float32)})
 
 
 def test_a_version_1_program_with_one_exponent_per_population_still_loads(paper_compiled, tmp_path, paper_frames):
