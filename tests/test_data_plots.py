@@ -25,6 +25,19 @@ def test_plots_write_non_empty_pngs(dataset, tmp_path):
     assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == ["frames.png"]  # no temporary left
 
 
+def test_trajectories_say_what_each_line_is(dataset, tmp_path, monkeypatch):
+    import snnmap.data.plots as plots
+
+    figures = []
+    save = plots._save
+    monkeypatch.setattr(plots, "_save", lambda figure, path: (figures.append(figure), save(figure, path))[1])
+    plot_trajectories(dataset, tmp_path / "tracks.png")
+    for ax in figures[0].axes:
+        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert {"walls", "start", "goal"} <= set(labels) and any(name.startswith("seq") for name in labels), labels
+        assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)"
+
+
 def test_summary_has_one_row_per_sequence(dataset):
     table = summarize(dataset)
     assert list(table.columns) == [

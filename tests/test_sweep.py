@@ -51,7 +51,7 @@ def counted(monkeypatch):
     return calls
 
 
-def test_sweep_writes_runs_models_traces_and_summary(data_dir, tmp_path, counted):
+def test_sweep_writes_runs_models_traces_and_summary(data_dir, tmp_path, counted, monkeypatch):
     out = tmp_path / "results"
     rows = run_sweep(data_dir, out, PLAN, TINY, progress=False)
     ids = [r.run_id for r in PLAN.runs()]
@@ -62,7 +62,13 @@ def test_sweep_writes_runs_models_traces_and_summary(data_dir, tmp_path, counted
     assert model.metadata["run_id"] == ids[1] and model.metadata["test_mse"] == pytest.approx(runs["test_mse"][1])
     with np.load(out / runs["trace_file"][1]) as trace:
         assert any(k.startswith("output_") for k in trace.files) and any(k.startswith("label_") for k in trace.files)
+    import snnmap.training.summary as summary_module
+
+    figures, save = [], summary_module._save
+    monkeypatch.setattr(summary_module, "_save", lambda figure, path: (figures.append(figure), save(figure, path))[1])
     files = write_summary(out)
+    traces = figures[-1].axes  # output traces are drawn last: every panel says what its axes are
+    assert all(ax.get_ylabel().startswith("command") for ax in traces) and traces[-1].get_xlabel().startswith("frame")
     for name in ("loss_vs_alpha", "spurious_spikes", "ops_per_frame", "output_traces_gain-1"):
         assert files[name].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     summary = pd.read_csv(out / "summary.csv", dtype={"gain": str}, keep_default_na=False)
