@@ -90,11 +90,16 @@ def silence_note(table, outputs: set[str]) -> str:
             "Train the model (`snnmap train`) or calibrate on real frames (`--input FILE`).\n\n")
 
 
-def _vendor_simulators() -> dict[str, Callable]:
-    """``--against`` choices beyond snnmap's own reference: name -> run(qgraph, inputs) -> IntegerRun."""
+def expected_run(against: str) -> Callable:
+    """What ``verify --against`` compares the simulator with: ``run(qgraph, inputs) -> IntegerRun``,
+    snnmap's integer reference or a vendor simulator (``xylosim``)."""
+    if against == "reference":
+        from snnmap.reference import run_reference
+
+        return run_reference
     from snnmap.chips.xylo import xylosim_run
 
-    return {"xylosim": xylosim_run}
+    return {"xylosim": xylosim_run}[against]
 
 
 def verify_dir(outdir: str | Path, make_inputs: Callable[[dict], dict], against: str = "reference"):
@@ -102,7 +107,6 @@ def verify_dir(outdir: str | Path, make_inputs: Callable[[dict], dict], against:
     integer reference, or a vendor simulator such as XyloSim) with ``make_inputs(input shapes)``."""
     from snnmap.compilers.program import load_program
     from snnmap.compilers.qgraph import load_qgraph
-    from snnmap.reference import run_reference
     from snnmap.sim import simulate
     from snnmap.verify import compare
 
@@ -110,8 +114,7 @@ def verify_dir(outdir: str | Path, make_inputs: Callable[[dict], dict], against:
     program = load_program(outdir)
     qgraph = load_qgraph(outdir / "qgraph")
     inputs = make_inputs({port.name: port.shape for port in program.inputs})
-    run = run_reference if against == "reference" else _vendor_simulators()[against]
-    expected = run(qgraph, inputs)
+    expected = expected_run(against)(qgraph, inputs)
     return compare(simulate(program, inputs), expected, [pop.name for pop in program.populations], against)
 
 

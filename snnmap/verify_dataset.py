@@ -35,12 +35,11 @@ def _load(outdir: str, against: str, root: str) -> None:
     from snnmap.compilers.program import load_program
     from snnmap.compilers.qgraph import load_qgraph
     from snnmap.data.dataset import grid_size
-    from snnmap.outputs import _vendor_simulators
-    from snnmap.reference import run_reference
+    from snnmap.outputs import expected_run
 
     program = load_program(outdir)
     _WORKER.update(program=program, qgraph=load_qgraph(Path(outdir) / "qgraph"), against=against, root=root,
-                   run=run_reference if against == "reference" else _vendor_simulators()[against],
+                   run=expected_run(against),
                    layers=[pop.name for pop in program.populations], size=grid_size(root))
 
 
