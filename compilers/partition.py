@@ -14,12 +14,14 @@ the layers of a core over budget.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from snnmap.compilers.qgraph import QGraph
 from snnmap.compilers.synapses import NeuronIndex, Synapses
+from snnmap.compilers.whole_layers import map_whole_layers
 from snnmap.errors import SnnmapError
 from snnmap.hw_models.target import Target
 
@@ -43,6 +45,7 @@ class Partition:
     core_axons: np.ndarray  # [cores] distinct input axons
     core_routes: np.ndarray  # [cores] routing entries (source on the core x destination core)
     connectivity_cost: float  # sum over population sources of rate * (destination cores - 1)
+    core_slot: np.ndarray | None = None  # [cores] the physical core (chip * cores_per_chip + index) the mapper chose; None: placement chooses
 
 
 def partition_order(qgraph: QGraph, index: NeuronIndex) -> np.ndarray:
@@ -109,6 +112,8 @@ def partition(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Ta
     a core over its fan-out budget caps its layers' neurons per core in proportion and the
     fill is redone (at most a few times)."""
     core = target.core
+    if target.whole_layers:
+        return _whole_layer_partition(qgraph, index, synapses, target, rates)
     if core.conv_weight_storage != "expanded":
         raise PartitionError(f"target {target.name!r} stores convolution kernels shared; snnmap models expanded synapse storage only, "
                              "set core.conv_weight_storage = \"expanded\"")
@@ -123,7 +128,8 @@ def partition(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Ta
         core_of = np.empty(index.neurons, np.int32)
         core_of[order] = fill.assignment
         try:
-            return _routes(index, synapses, target, rates, core_of, len(fill.axons), fill.axons, fill.synapses)
+            budgets = [core] * len(fill.axons)
+            return _routes(index, synapses, target, rates, core_of, budgets, fill.axons, fill.synapses)
         except _TooManyRoutes as exc:
             over = exc
             layers = np.unique(layer_at[fill.assignment == over.core])
@@ -191,7 +197,38 @@ def _fill(qgraph: QGraph, index: NeuronIndex, target: Target, order: np.ndarray,
     return _Fill(assignment, np.array(core_axons), np.array(core_synapses), core_limit)
 
 
-def _routes(index, synapses, target, rates, core_of, cores, core_axons, core_synapses) -> Partition:
+def _whole_layer_partition(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Target, rates: np.ndarray) -> Partition:
+    assignment, budgets = map_whole_layers(qgraph, target)
+    used = sorted(set(assignment.values()))
+    core_of = np.empty(index.neurons, np.int32)
+    for name, slot in assignment.items():
+        core_of[index.offsets[name]:index.offsets[name] + index.sizes[name]] = used.index(slot)
+    cores = len(used)
+    source = np.repeat(np.arange(index.sources, dtype=np.int64), np.diff(synapses.indptr))
+    on = core_of[synapses.target].astype(np.int64)
+    axons = np.bincount(np.unique(on * index.sources + source) // index.sources, minlength=cores)
+    stored = np.bincount(on, minlength=cores)
+    for p in qgraph.projections:
+        if p.src in qgraph.inputs and qgraph.inputs[p.src].encoding == "dense":
+            c = used.index(assignment[p.dst])
+            axons[c] += p.weight.shape[1]
+            stored[c] += p.weight.size
+    channels = sum(port.size for port in qgraph.inputs.values())
+    if target.chip.input_channels and channels > target.chip.input_channels:
+        raise PartitionError(f"the network has {channels:,} input channels, {target.name} takes {target.chip.input_channels:,}; "
+                             "narrow the input layer")
+    chosen = [budgets[slot] for slot in used]
+    for c, core in enumerate(chosen):
+        if axons[c] > core.max_input_axons:
+            names = ", ".join(n for n, slot in assignment.items() if slot == used[c])
+            raise PartitionError(f"core {used[c]} ({names}) reads {int(axons[c]):,} distinct sources, {target.name} allows {core.max_input_axons:,} "
+                                 "input axons there; narrow the layers feeding it")
+    part = _routes(index, synapses, target, rates, core_of, chosen, axons, stored)
+    return dataclasses.replace(part, core_slot=np.asarray(used, np.int32))
+
+
+def _routes(index, synapses, target, rates, core_of, budgets, core_axons, core_synapses) -> Partition:
+    cores = len(budgets)
     # synapses are sorted by source, so sorting the keys (source, destination core) only reorders within rows
     key = np.repeat(np.arange(index.sources, dtype=np.int64) * cores, np.diff(synapses.indptr))
     key += core_of[synapses.target]
@@ -207,8 +244,8 @@ def _routes(index, synapses, target, rates, core_of, cores, core_axons, core_syn
     route_indptr = np.concatenate([[0], np.cumsum(np.bincount(route_source, minlength=index.sources))])
     on_core = route_source < index.neurons
     core_routes = np.bincount(core_of[route_source[on_core]], minlength=cores)
-    routing_bits = core_routes * target.core.routing_entry_bits
-    over = np.flatnonzero((core_routes > target.core.max_fanout) | (routing_bits > target.core.routing_memory_bits))
+    routing_bits = core_routes * np.array([b.routing_entry_bits for b in budgets], np.int64)
+    over = np.flatnonzero((core_routes > np.array([b.max_fanout for b in budgets])) | (routing_bits > np.array([b.routing_memory_bits for b in budgets])))
     if over.size:
         worst = int(over[np.argmax(core_routes[over])])
         raise _TooManyRoutes(worst, int(core_routes[worst]), int(routing_bits[worst]))

@@ -103,7 +103,9 @@ def _check_qgraph(q: QGraph) -> None:
 
 
 def _check_partition(part: Partition, target: Target) -> None:
-    if part.core_neurons.max() > target.core.neurons_per_core or part.core_of.min() < 0:
+    slots = np.arange(part.cores) if part.core_slot is None else part.core_slot
+    budgets = np.array([core.neurons_per_core for core in target.core_budget(slots)])
+    if np.any(part.core_neurons > budgets) or part.core_of.min() < 0:
         raise PassError("a core holds more neurons than the target allows")
 
 
@@ -149,7 +151,7 @@ def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarr
     rates = source_rates(index, qgraph, integer_run, calibration)
     part = run("partition", partition, qgraph, index, synapses, target, rates, check=lambda p: _check_partition(p, target))
     hop_costs = (target.energy.hop_east_west_pj, target.energy.hop_north_south_pj)
-    placement = run("place", place, core_traffic(part, index, rates), target.chip, seed=seed, hop_costs=hop_costs)
+    placement = run("place", place, core_traffic(part, index, rates), target.chip, seed=seed, hop_costs=hop_costs, slots=part.core_slot)
     layers = {name: sorted({p.layer for p in spiking.into(name)}) for name in spiking.populations}
     metadata = {"layers": layers, "cnn_macs_per_step": cnn_macs(graph, spiking), "calibration_steps": int(next(iter(calibration.values())).shape[0]),
                 "calibration_batch": int(next(iter(calibration.values())).shape[1]), **dict(qgraph.metadata)}

@@ -201,12 +201,15 @@ def place(
     seed: int = 0,
     iterations: int | None = None,
     hop_costs: tuple[float, float] = (1.0, 1.0),
+    slots: np.ndarray | None = None,
 ) -> Placement:
     """Place n logical cores (traffic is n x n packets per timestep, i -> j) on ceil(n / cores_per_chip) chips.
 
     Serpentine start, then at most `iterations` local-search passes (None: until a pass finds
-    no improving swap; 0: the serpentine fill). Deterministic for a given seed. Raises
-    SnnmapError when n exceeds cores_per_chip * max_chips or the inputs are malformed.
+    no improving swap; 0: the serpentine fill). Deterministic for a given seed. ``slots``
+    (physical slot per logical core, chip * cores_per_chip + core) fixes the placement where
+    the partition already chose the physical cores (whole-layer mapping); no search then.
+    Raises SnnmapError when n exceeds cores_per_chip * max_chips or the inputs are malformed.
     """
     t = _check_traffic(traffic)
     ew, ns = _check_hop_costs(hop_costs)
@@ -218,7 +221,7 @@ def place(
     if n == 0:
         raise SnnmapError("traffic is 0 x 0: there are no cores to place; partition a non-empty network first")
     cpc = chip.cores_per_chip
-    n_chips = -(-n // cpc)
+    n_chips = -(-n // cpc) if slots is None else int(np.max(slots)) // cpc + 1
     if n_chips > chip.max_chips:
         raise SnnmapError(
             f"placement needs {n} cores ({n_chips} chips of {cpc}) but the target offers at most "
@@ -229,10 +232,10 @@ def place(
     row_of_slot, gcol_of_slot, in_tile_of_slot = _slot_geometry(chip, n_chips)
     n_tiles = n_chips * chip.tiles_per_chip
 
-    slot_of_core = np.arange(n)  # serpentine start
-    cost_before = placement_cost(t, gcol_of_slot[:n], row_of_slot[:n], ew, ns)
+    slot_of_core = np.arange(n) if slots is None else np.asarray(slots, np.int64)  # serpentine start
+    cost_before = placement_cost(t, gcol_of_slot[slot_of_core], row_of_slot[slot_of_core], ew, ns)
     passes = swaps = 0
-    if iterations != 0 and cost_before > 0 and n_tiles > 1:
+    if slots is None and iterations != 0 and cost_before > 0 and n_tiles > 1:
         slot_of_core, passes, swaps = _local_search(
             t, gcol_of_slot, row_of_slot, (ew, ns), n_chips * chip.mesh_cols, chip.mesh_rows,
             np.random.default_rng(seed), iterations,
@@ -244,7 +247,7 @@ def place(
     row = row_of_slot[sl]
     cost_after = cost_before if swaps == 0 else placement_cost(t, gcol, row, ew, ns)
     if cost_after > cost_before:  # cannot happen beyond rounding; keep the contract regardless
-        slot_of_core, cost_after, swaps = np.arange(n), cost_before, 0
+        slot_of_core, cost_after, swaps = np.arange(n), cost_before, 0  # only reachable after a search, so slots is None
         sl = slot_of_core
         k, gcol, row = gcol_of_slot[sl] // chip.mesh_cols, gcol_of_slot[sl], row_of_slot[sl]
     return Placement(
@@ -376,3 +379,12 @@ def _local_search(
         if applied == 0:
             break
     return slot_of_core, passes, swaps
+
+
+def physical_slots(placement: Placement, chip: Chip) -> np.ndarray:
+    """The physical slot (chip * cores_per_chip + core index) of every placed core: the inverse of the slot geometry."""
+    row, gcol, in_tile = _slot_geometry(chip, placement.n_chips)
+    key = lambda r, c, t: (np.asarray(c, np.int64) * chip.mesh_rows + r) * chip.cores_per_tile + t  # noqa: E731
+    table = key(row, gcol, in_tile)
+    order = np.argsort(table)
+    return order[np.searchsorted(table[order], key(placement.tile_row, placement.global_col, placement.slot))]

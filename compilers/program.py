@@ -20,11 +20,11 @@ import numpy as np
 from snnmap import __version__
 from snnmap.bundle import read_bundle, write_bundle
 from snnmap.compilers.partition import Partition
-from snnmap.compilers.placement import Placement
+from snnmap.compilers.placement import Placement, physical_slots
 from snnmap.compilers.qgraph import InputPort, QGraph, Shaped
 from snnmap.compilers.synapses import NeuronIndex, Synapses
 from snnmap.errors import SnnmapError
-from snnmap.hw_models.target import Target, target_from_data, target_to_data
+from snnmap.hw_models.target import Core, Target, target_from_data, target_to_data
 
 FORMAT = "snnmap-program"
 VERSION = 2  # 2: a weight exponent per synapse (synapse_shift) instead of one per population
@@ -89,6 +89,10 @@ class Program:
 
     def population(self, name: str) -> PopulationEntry:
         return next(p for p in self.populations if p.name == name)
+
+    def core_budgets(self) -> list[Core]:
+        """The budget of every core: its core group's, looked up from where it was placed."""
+        return self.target.core_budget(physical_slots(self.placement(), self.target.chip))
 
     def placement(self) -> Placement:
         """The placement the cores were mapped with (its optimisation costs are not stored)."""

@@ -2,9 +2,16 @@
 
 A target file has the top-level keys `name`, `description` and the tables [chip], [core],
 [neuron], [energy], [timing] and [sources]; every key of every table is required, except
-those with a default (``neuron.synaptic_current``, false: targets written before CUBA
-neurons still load; ``neuron.weight_exponent``, "population": targets written before per-projection
-exponents still load), and no other key is accepted. [sources] maps a dotted field path (``core.neurons_per_core``, or a
+those with a default (the defaults are what every target meant before the key existed, so
+older files keep loading), and no other key is accepted.
+
+Cores. [core] is the budget of every core. A chip whose cores differ (Xylo's hidden and
+output neuron pools, Speck's nine cores with their own memory sizes) lists them as an array
+``[[core_group]]``: each entry has a ``name``, a ``count`` and any [core] key it overrides;
+the counts add up to ``chip.cores_per_chip``. Without it the chip is ``cores_per_chip``
+cores of the [core] kind. A core's weight memories are ``[[core.memory]]`` (or
+``[[core_group.memory]]``) entries, see :class:`WeightMemory`; without them a core has one
+memory of ``synapse_memory_bits`` for every synapse, as before. [sources] maps a dotted field path (``core.neurons_per_core``, or a
 table name such as ``energy``) to its citation; it may be empty. Built-in targets are the
 files in `snnmap.hw_models.targets`, read with importlib.resources.
 """
@@ -23,8 +30,10 @@ from os import PathLike
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
+
 from snnmap.errors import SnnmapError
-from snnmap.hw_models._fields import FieldError, allowed, bounded, check_fields, toml_type
+from snnmap.hw_models._fields import FieldError, allowed, bounded, check_fields, toml_repr, toml_type
 from snnmap.hw_models.neuron import NeuronSpec
 
 _TARGETS_PACKAGE = "snnmap.hw_models.targets"
@@ -43,6 +52,7 @@ class Chip:
     mesh_rows: int = bounded(1, 1 << 16)
     mesh_cols: int = bounded(1, 1 << 16)
     max_chips: int = bounded(1, 1 << 20)
+    input_channels: int = bounded(0, 1 << 32, default=0)  # network input channels the chip takes (0: no chip-level limit)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -65,14 +75,62 @@ class Chip:
         return self.cores_per_chip * self.max_chips
 
 
+Sources = Literal["any", "input", "local", "remote"]
+Layout = Literal["expanded", "sparse", "kernel", "kernel_power_of_two"]
+
+
+@dataclass(frozen=True)
+class WeightMemory:
+    """One weight memory of a core: the synapses it stores and its capacity in entries.
+
+    sources: "any" every synapse into the core's neurons; "input" those from network inputs;
+    "local" from neurons on the same core (Xylo's recurrent memory); "remote" from neurons on
+    other cores. A synapse whose source kind no memory of its core takes cannot be mapped
+    there: this is how a target says which pool may feed which.
+
+    layout, the entries a projection p takes:
+    - "expanded": one per synapse, zero weights included (Loihi's dense synapse rows);
+    - "sparse": one per non-zero synapse (Xylo's recurrent fan-out list);
+    - "kernel": a convolution's kernel once, c_out * c_in/groups * kh * kw; any other
+      projection expanded;
+    - "kernel_power_of_two": Speck's kernel addressing, c_in * 2**(ceil(log2(kh*kw)) +
+      ceil(log2(c_out))), where a Linear reading a (C, H, W) source is a conv with an H x W
+      kernel and c_in = C (a flat source of n values: c_in = n, a 1 x 1 kernel), and a sum
+      pool takes no entries (the chip pools in the layer it feeds).
+    entry_bits: the width of one entry, for the memory figures of the report.
+    """
+
+    sources: Sources
+    layout: Layout
+    entries: int = bounded(0, 1 << 48)
+    entry_bits: int = bounded(1, 1024)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+    @property
+    def bits(self) -> int:
+        return self.entries * self.entry_bits
+
+
 @dataclass(frozen=True)
 class Core:
-    """Per-core budgets. `max_fanout` counts destination cores per core.
+    """Per-core budgets. `max_fanout` counts routing entries (one source neuron to one
+    destination core) per core; `max_destination_cores` (0: unbounded) the distinct cores
+    its neurons send to (Speck: 2 destination layers).
 
     conv_weight_storage "expanded": every synapse of a convolution stores its weight;
-    "shared": a kernel is stored once per core. A stored synapse takes weight_bits +
-    synapse_index_bits; a routing entry (one source neuron to one destination core)
-    takes routing_entry_bits of routing_memory_bits.
+    "shared": a kernel is stored once per core (the default memory's layout "kernel").
+    A stored synapse takes weight_bits + synapse_index_bits; a routing entry takes
+    routing_entry_bits of routing_memory_bits.
+
+    Mapping rules: `holds` says which populations a core may hold ("output": those driving
+    a network output; "hidden": the others); `split_layers` false keeps each population on
+    one core; `layers_per_core` (0: any) bounds the populations a core holds;
+    `neuron_layout` "power_of_two" counts a (C, H, W) population as C * 2**(ceil(log2 H) +
+    ceil(log2 W)) neuron entries (Speck's neuron memory addressing), "packed" as its size.
+    `memory` lists the core's weight memories; empty: one "any"/expanded (or kernel)
+    memory of synapse_memory_bits.
     """
 
     neurons_per_core: int = bounded(1, 1 << 32)
@@ -82,10 +140,38 @@ class Core:
     conv_weight_storage: Literal["expanded", "shared"]
     routing_memory_bits: int = bounded(1, 1 << 48)
     synapse_index_bits: int = bounded(0, 64)
-    routing_entry_bits: int = bounded(1, 1024)
+    routing_entry_bits: int = bounded(0, 1024)
+    max_destination_cores: int = bounded(0, 1 << 32, default=0)
+    holds: Literal["any", "hidden", "output"] = "any"
+    split_layers: bool = True
+    layers_per_core: int = bounded(0, 1 << 20, default=0)
+    neuron_layout: Literal["packed", "power_of_two"] = "packed"
+    memory: tuple[WeightMemory, ...] = ()
 
     def __post_init__(self) -> None:
         check_fields(self)
+        if not isinstance(self.memory, tuple) or not all(isinstance(m, WeightMemory) for m in self.memory):
+            raise FieldError("Core", "memory", "must be an array of tables [[core.memory]] with keys sources, layout, entries, entry_bits")
+        if self.split_layers and (self.memory or self.neuron_layout != "packed" or self.layers_per_core or self.holds != "any"):
+            raise FieldError("Core", "split_layers", "= true (a layer may span cores) works with the default memory, packed neurons and no "
+                             "holds or layers_per_core rule; set split_layers = false to map whole layers with those rules")
+
+    def weight_memories(self, weight_bits: int) -> tuple[WeightMemory, ...]:
+        """The core's memories; the default one holds every synapse in synapse_memory_bits."""
+        if self.memory:
+            return self.memory
+        layout = "kernel" if self.conv_weight_storage == "shared" else "expanded"
+        entry_bits = weight_bits + self.synapse_index_bits
+        return (WeightMemory("any", layout, self.synapse_memory_bits // entry_bits, entry_bits),)
+
+
+@dataclass(frozen=True)
+class CoreGroup:
+    """`count` cores of one kind on every chip; a chip's groups fill its core indices in order."""
+
+    name: str
+    count: int
+    core: Core
 
 
 @dataclass(frozen=True)
@@ -158,15 +244,19 @@ _SECTIONS: dict[str, type] = {
     "energy": Energy,
     "timing": Timing,
 }
-_TOP_LEVEL = ("name", "description", *_SECTIONS, "sources")
+_TOP_LEVEL = ("name", "description", *_SECTIONS, "core_group", "sources")
 
 
 def field_paths() -> list[str]:
     """Every dotted path a [sources] entry may name: the top-level keys, tables and their fields."""
-    paths = ["name", "description", *_SECTIONS]
+    paths = ["name", "description", *_SECTIONS, "core_group"]
     for section, cls in _SECTIONS.items():
         paths += [f"{section}.{f.name}" for f in dataclasses.fields(cls)]
     return paths
+
+
+_GROUP_KEYS = ("name", "count")
+_MEMORY_KEYS = tuple(f.name for f in dataclasses.fields(WeightMemory))
 
 
 @dataclass(frozen=True)
@@ -182,9 +272,21 @@ class Target:
     timing: Timing
     sources: Mapping[str, str] = field(default_factory=dict, hash=False)
     origin: str = field(default="", compare=False, hash=False)
+    groups: tuple[CoreGroup, ...] = ()  # empty: cores_per_chip cores of the [core] kind
 
     def __post_init__(self) -> None:
         check_fields(self)
+        if self.groups:
+            names = [g.name for g in self.groups]
+            if len(set(names)) < len(names):
+                raise FieldError("Target", "core_group", f"names {names} repeat; give every group its own name")
+            total = sum(g.count for g in self.groups)
+            if total != self.chip.cores_per_chip:
+                raise FieldError("Target", "core_group", f"counts add up to {total} cores, chip.cores_per_chip is {self.chip.cores_per_chip}; "
+                                 "make them equal")
+            if any(g.core.split_layers for g in self.groups):
+                raise FieldError("Target", "core_group", "needs split_layers = false in every group (whole layers are matched to the "
+                                 "cores that fit them); set it in [core]")
         if not _NAME.fullmatch(self.name):
             raise FieldError(
                 "Target",
@@ -192,12 +294,27 @@ class Target:
                 f"= {self.name!r} is not a valid target name; "
                 "use letters, digits, '.', '_' or '-', starting with a letter or digit",
             )
-        valid = set(field_paths())
+        valid = set(field_paths()) | {f"core_group.{g.name}.{f}" for g in self.groups for f in ("count", *(x.name for x in dataclasses.fields(Core)))}
         for path, citation in self.sources.items():
             if path not in valid:
                 raise FieldError("Target", f"sources.{path}", f"names no field; {_suggest(path, valid)}")
             if not isinstance(citation, str) or not citation.strip():
                 raise FieldError("Target", f"sources.{path}", "must be a non-empty citation string")
+
+    @property
+    def whole_layers(self) -> bool:
+        """Whether layers are mapped whole onto cores (core groups, or split_layers = false)."""
+        return any(not g.core.split_layers for g in self.core_groups)
+
+    @property
+    def core_groups(self) -> tuple[CoreGroup, ...]:
+        """The kinds of core on each chip, in core-index order."""
+        return self.groups or (CoreGroup("core", self.chip.cores_per_chip, self.core),)
+
+    def core_budget(self, physical: np.ndarray) -> list[Core]:
+        """The Core budget of each physical core index (within its chip)."""
+        kinds = [g.core for g in self.core_groups for _ in range(g.count)]
+        return [kinds[int(i) % self.chip.cores_per_chip] for i in physical]
 
     def source(self, path: str) -> str | None:
         """The citation of a dotted field path, falling back to its table's citation."""
@@ -206,9 +323,14 @@ class Target:
     def summary(self) -> str:
         """One line, e.g. 'generic-core: 128 cores/chip x up to 16 chips, 1024 neurons and ...'."""
         c, k, n = self.chip, self.core, self.neuron
+        chips = f"{c.cores_per_chip} cores/chip x up to {c.max_chips} chip{'s' if c.max_chips != 1 else ''}"
+        if self.groups:
+            kinds = "; ".join(f"{g.count} {g.name} ({g.core.neurons_per_core} neurons, "
+                              + " + ".join(f"{m.entries:,} {m.sources}" for m in g.core.weight_memories(n.weight_bits)) + " weights)"
+                              for g in self.groups)
+            return f"{self.name}: {chips}: {kinds}, {n.weight_bits}-bit weights, {n.state_bits}-bit membrane"
         return (
-            f"{self.name}: {c.cores_per_chip} cores/chip x up to {c.max_chips} "
-            f"chip{'s' if c.max_chips != 1 else ''}, {k.neurons_per_core} neurons and "
+            f"{self.name}: {chips}, {k.neurons_per_core} neurons and "
             f"{_memory(k.synapse_memory_bits)} synapses per core, {n.weight_bits}-bit weights, "
             f"{n.state_bits}-bit membrane"
         )
@@ -308,6 +430,10 @@ def _describe(prefix: str, key: str) -> str:
         if key in _SECTIONS:
             return f"a table [{key}] with keys " + ", ".join(f.name for f in dataclasses.fields(_SECTIONS[key]))
         return "a table of citations, may be empty" if key == "sources" else "a string"
+    if ".memory[" in prefix:
+        return allowed(WeightMemory, key)
+    if prefix.startswith("core_group["):
+        return "the group's name, a string" if key == "name" else "its number of cores, an integer >= 1"
     return allowed(_SECTIONS[prefix[:-1]], key)
 
 
@@ -322,7 +448,7 @@ def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def _build(data: dict[str, Any], where: str) -> Target:
-    _check_keys(where, "", data, list(_TOP_LEVEL))
+    _check_keys(where, "", data, list(_TOP_LEVEL), ("core_group",))
     for key in ("name", "description"):
         if not isinstance(data[key], str):
             raise SnnmapError(f"{where}: {key} has type {toml_type(data[key])}; use a string")
@@ -331,12 +457,8 @@ def _build(data: dict[str, Any], where: str) -> Target:
         table = data[section]
         if not isinstance(table, dict):
             raise SnnmapError(f"{where}: {section} has type {toml_type(table)}; write it as a table [{section}]")
-        fields = dataclasses.fields(cls)
-        _check_keys(where, f"{section}.", table, [f.name for f in fields], tuple(f.name for f in fields if f.default is not dataclasses.MISSING))
-        try:
-            parts[section] = cls(**table)
-        except FieldError as exc:
-            raise SnnmapError(f"{where}: {section}.{exc.key} {exc.problem}") from None
+        parts[section] = _section(where, section, cls, table)
+    groups = tuple(_group(where, i, entry, data["core"]) for i, entry in enumerate(_array(where, "core_group", data.get("core_group", []))))
     if not isinstance(data["sources"], dict):
         raise SnnmapError(f"{where}: sources has type {toml_type(data['sources'])}; write it as a table [sources]")
     sources = _flatten(data["sources"])
@@ -344,9 +466,52 @@ def _build(data: dict[str, Any], where: str) -> Target:
         if not isinstance(citation, str):
             raise SnnmapError(f"{where}: sources.{path} has type {toml_type(citation)}; use a citation string")
     try:
-        return Target(data["name"], data["description"], sources=sources, origin=where, **parts)
+        return Target(data["name"], data["description"], sources=sources, origin=where, groups=groups, **parts)
     except FieldError as exc:
         raise SnnmapError(f"{where}: {exc.key} {exc.problem}") from None
+
+
+def _section(where: str, section: str, cls: type, table: dict[str, Any]) -> Any:
+    fields = dataclasses.fields(cls)
+    _check_keys(where, f"{section}.", table, [f.name for f in fields], tuple(f.name for f in fields if f.default is not dataclasses.MISSING))
+    values = dict(table)
+    if cls is Core:
+        values["memory"] = tuple(_memory_entry(where, f"{section}.memory[{i}]", m) for i, m in enumerate(_array(where, f"{section}.memory", table.get("memory", []))))
+    try:
+        return cls(**values)
+    except FieldError as exc:
+        raise SnnmapError(f"{where}: {section}.{exc.key} {exc.problem}") from None
+
+
+def _array(where: str, key: str, value: Any) -> list[dict[str, Any]]:
+    if not isinstance(value, (list, tuple)) or not all(isinstance(v, dict) for v in value):
+        raise SnnmapError(f"{where}: {key} has type {toml_type(value)}; write it as an array of tables [[{key}]]")
+    return value
+
+
+def _memory_entry(where: str, key: str, table: dict[str, Any]) -> WeightMemory:
+    if isinstance(table, WeightMemory):
+        return table
+    _check_keys(where, f"{key}.", table, list(_MEMORY_KEYS))
+    try:
+        return WeightMemory(**table)
+    except FieldError as exc:
+        raise SnnmapError(f"{where}: {key}.{exc.key} {exc.problem}") from None
+
+
+def _group(where: str, i: int, entry: dict[str, Any], core: dict[str, Any]) -> CoreGroup:
+    """Group i: its keys over the [core] table (its own memories, if it lists any, replace the core's)."""
+    name = entry.get("name", f"#{i}")
+    label = f"core_group[{name}]"
+    core_keys = [f.name for f in dataclasses.fields(Core)]
+    _check_keys(where, f"{label}.", entry, [*_GROUP_KEYS, *core_keys], tuple(core_keys))
+    if not isinstance(entry["name"], str) or not _NAME.fullmatch(entry["name"]):
+        raise SnnmapError(f"{where}: {label}.name = {toml_repr(entry['name'])} is not a valid group name; use letters, digits, '.', '_' or '-'")
+    count = entry["count"]
+    if type(count) is not int or count < 1:
+        raise SnnmapError(f"{where}: {label}.count = {toml_repr(count)} is not allowed; use an integer >= 1")
+    merged = {**core, **{k: v for k, v in entry.items() if k not in _GROUP_KEYS}}
+    return CoreGroup(entry["name"], count, _section(where, label, Core, merged))
 
 
 def target_to_data(target: Target) -> dict[str, Any]:
@@ -354,6 +519,8 @@ def target_to_data(target: Target) -> dict[str, Any]:
     data: dict[str, Any] = {"name": target.name, "description": target.description}
     for section in _SECTIONS:
         data[section] = dataclasses.asdict(getattr(target, section))
+    if target.groups:
+        data["core_group"] = [{"name": g.name, "count": g.count, **dataclasses.asdict(g.core)} for g in target.groups]
     data["sources"] = dict(target.sources)
     return data
 

@@ -349,16 +349,18 @@ def cost_report(program: Program, trace: Trace, *, target: Target | None = None)
     layers = _tidy(layers[LAYER_COLUMNS])
 
     stored = count(syn_core, cores) + core_dense
+    budgets = program.core_budgets()
+    budget = lambda key: np.array([getattr(b, key) for b in budgets], np.float64)  # noqa: E731
     energy_core = sum(per_core[{"dense_macs": "macs"}.get(stem, stem)] * getattr(e, figure) for stem, figure in _ENERGY_TERMS.items())
     cores_table = _tidy(pd.DataFrame({
         "core": np.arange(cores), "chip": program.core_chip, "row": program.core_row, "col": program.core_col,
         "layers": [",".join(pops[i].name for i in np.nonzero(neurons_at[:, c])[0]) for c in range(cores)],
-        "neurons": neurons_at.sum(axis=0), "neuron_util": neurons_at.sum(axis=0) / core.neurons_per_core,
+        "neurons": neurons_at.sum(axis=0), "neuron_util": neurons_at.sum(axis=0) / budget("neurons_per_core"),
         "synapses": stored, "synapse_bits": stored * bits_per_synapse,
-        "synapse_util": stored * bits_per_synapse / core.synapse_memory_bits,
-        "input_axons": axons, "axon_util": axons / core.max_input_axons,
-        "routes": core_routes, "fanout_util": core_routes / core.max_fanout,
-        "routing_util": core_routes * core.routing_entry_bits / core.routing_memory_bits if core.routing_memory_bits else np.nan,
+        "synapse_util": stored * bits_per_synapse / budget("synapse_memory_bits"),
+        "input_axons": axons, "axon_util": axons / budget("max_input_axons"),
+        "routes": core_routes, "fanout_util": core_routes / budget("max_fanout"),
+        "routing_util": core_routes * budget("routing_entry_bits") / budget("routing_memory_bits"),
         "sops": per_core["sops"], "sops_nonzero": per_core["sops_nonzero"], "updates_active": per_core["updates_active"],
         "updates_inactive": per_core["updates_inactive"], "packets": per_core["packets"], "hops_ew": per_core["hops_ew"],
         "hops_ns": per_core["hops_ns"], "dense_macs": per_core["macs"], "busy_cycles": per_core["cycles"], "energy_pj": energy_core,

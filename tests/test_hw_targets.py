@@ -11,6 +11,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -266,3 +267,31 @@ def test_random_out_of_range_rejected(tmp_path: Path, key: str, data: st.DataObj
     value = data.draw(st.integers(-(2**62), lo - 1) | st.integers(hi + 1, 2**62))
     message = _error(tmp_path, _variant(**{key.replace(".", "__"): value}))
     assert f"{key} = {value} is out of range; use an integer in {lo}..{hi}" in message
+
+
+_XYLO_TEXT = resources.files("snnmap.hw_models.targets").joinpath("xylo-audio2.toml").read_text("utf-8")
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ('name = "output"\ncount = 1', 'name = "output"\ncount = 2',
+     "core_group counts add up to 3 cores, chip.cores_per_chip is 2; make them equal"),
+    ('name = "output"\ncount = 1', 'name = "output"\ncount = 1\nneurons = 8',
+     "unknown key core_group[output].neurons; did you mean core_group[output].neurons_per_core?"),
+    ('layout = "sparse"', 'layout = "compressed"',
+     "core.memory[1].layout = \"compressed\" is not allowed; use one of \"expanded\", \"sparse\", \"kernel\", \"kernel_power_of_two\""),
+    ('split_layers = false', 'split_layers = true',
+     "core.split_layers = true (a layer may span cores) works with the default memory"),
+    ('name = "output"\ncount = 1', 'name = "hidden"\ncount = 1', "core_group names ['hidden', 'hidden'] repeat"),
+])
+def test_core_groups_and_memories_are_checked_with_one_line(tmp_path: Path, old: str, new: str, message: str) -> None:
+    assert old in _XYLO_TEXT
+    assert message in _error(tmp_path, _XYLO_TEXT.replace(old, new, 1))
+
+
+def test_groups_round_trip_through_the_program_embedding() -> None:
+    from snnmap.hw_models.target import target_from_data, target_to_data
+
+    xylo = load_target("xylo-audio2")
+    assert target_from_data(json.loads(json.dumps(target_to_data(xylo))), "embedded") == xylo
+    assert [c.neurons_per_core for c in xylo.core_budget(np.arange(2))] == [1000, 8]
+    assert "1 hidden (1000 neurons, 16,000 input + 32,000 local weights); 1 output (8 neurons, 8,000 remote weights)" in xylo.summary()

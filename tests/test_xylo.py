@@ -38,8 +38,16 @@ shift per weight memory for these networks, which have one projection per memory
 
 
 def xylo_like_target():
-    base = load_target("generic-core")
-    return dataclasses.replace(base, neuron=dataclasses.replace(base.neuron, **XYLO_NEURON))
+    return load_target("xylo-audio2")
+
+
+def test_the_builtin_target_has_xylos_neurons_and_pools():
+    target = load_target("xylo-audio2")
+    assert target.neuron == dataclasses.replace(target.neuron, **XYLO_NEURON)
+    hidden, output = target.core_groups
+    assert (hidden.name, hidden.core.neurons_per_core, output.name, output.core.neurons_per_core) == ("hidden", 1000, "output", 8)
+    assert target.chip.input_channels == 16
+    assert [(m.sources, m.layout, m.entries) for m in hidden.core.memory] == [("input", "expanded", 16000), ("local", "sparse", 32000)]
 
 
 def _cuba(rng, size):
@@ -139,22 +147,6 @@ def test_a_conv_is_refused_on_linear_only_neurons(rng):
         compile_graph(graph, xylo_like_target(), {"x": np.ones((4, 1, 1, 4, 4), np.float32)})
 
 
-def _xylo_target_file(path):
-    """generic-core's file with Xylo's neuron options written into its [neuron] table."""
-    import re
-
-    from importlib import resources
-
-    text = resources.files("snnmap.hw_models.targets").joinpath("generic-core.toml").read_text()
-    text = re.sub(r"\nneuron\.[a-z_]+ = .*", "", text)  # their citations describe generic-core's values
-    toml = {k: (f'"{v}"' if isinstance(v, str) else str(v).lower()) for k, v in XYLO_NEURON.items()}
-    for key, value in toml.items():
-        text, count = re.subn(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
-        assert count == 1, key
-    path.write_text(text.replace('name = "generic-core"', 'name = "xylo-like"'))
-    return path
-
-
 @needs_xylosim
 def test_verify_against_xylosim_through_the_cli(tmp_path, rng, capsys):
     from snnmap.cli import main
@@ -162,8 +154,7 @@ def test_verify_against_xylosim_through_the_cli(tmp_path, rng, capsys):
 
     write_nir(xylo_network(rng, 12, 40, 4, True, True), tmp_path / "net.nir")
     np.savez(tmp_path / "events.npz", x=rng.integers(0, 20, (60, 2, 12)).astype(np.float32))
-    target = _xylo_target_file(tmp_path / "xylo-like.toml")
-    assert main(["compile", str(tmp_path / "net.nir"), "--target", str(target), "--input", str(tmp_path / "events.npz"), "-o", str(tmp_path / "out")]) == 0
+    assert main(["compile", str(tmp_path / "net.nir"), "--target", "xylo-audio2", "--input", str(tmp_path / "events.npz"), "-o", str(tmp_path / "out")]) == 0
     capsys.readouterr()
     assert main(["verify", str(tmp_path / "out"), "--against", "xylosim", "--input", str(tmp_path / "events.npz"), "--frames", "60"]) == 0
     line = capsys.readouterr().out
@@ -205,8 +196,8 @@ def test_networks_xylo_cannot_hold_are_one_line_errors(rng):
     direct = Graph({"x": ir.Input((4,)), "fc": ir.Linear(rng.standard_normal((2, 4)).astype(np.float32)),
                     "output": ir.LIF(f(0.5), f(1.0), f(1.0), alpha_syn=f(0.5)), "y": ir.Output()},
                    [Edge("x", "fc"), Edge("fc", "output"), Edge("output", "y")])
-    with pytest.raises(SnnmapError, match="Xylo's outputs read hidden neurons only"):
-        xylo_configuration(_compile(direct, rng, 4).qgraph)
+    with pytest.raises(SnnmapError, match=r"layer 'output' fits no core of xylo-audio2: no weight memory of the core takes synapses from input sources \('x' -> 'output'; it takes remote\)"):
+        _compile(direct, rng, 4)
     plain = compile_graph(xylo_network(rng, 4, 8, 2, False, False), load_target("generic-core"), {"x": np.ones((4, 1, 4), np.float32)})
     with pytest.raises(SnnmapError, match="not a LIF with a synaptic current; Xylo neurons are current-based"):
         xylo_configuration(dataclasses.replace(plain.qgraph, populations={k: dataclasses.replace(v, current_decay=None) for k, v in plain.qgraph.populations.items()}))
@@ -227,3 +218,21 @@ def test_an_integrating_current_with_a_bias_is_refused_and_without_one_compiles(
         else:
             with pytest.raises(SnnmapError, match="'hidden': its bias feeds a current without leak"):
                 compile_graph(graph, multiplicative, calibration)
+
+
+@pytest.mark.parametrize("n_in, n_hidden, n_out, recurrent, message", [
+    (17, 8, 2, False, "the network has 17 input channels, xylo-audio2 takes 16; narrow the input layer"),
+    (4, 1001, 2, False, "layer 'hidden' fits no core of xylo-audio2: needs 1,001 neuron entries, the core has 1,000"),
+    (4, 8, 9, False, "layer 'output' fits no core of xylo-audio2: needs 9 neuron entries, the core has 8"),
+    (4, 200, 2, True, r"layer 'hidden' fits no core of xylo-audio2: needs 3[0-9],[0-9]{3} entries in the 32,000-entry sparse memory for local sources"),
+])
+def test_networks_beyond_xylos_pools_and_memories_name_the_limit(rng, n_in, n_hidden, n_out, recurrent, message):
+    with pytest.raises(SnnmapError, match=message):
+        _compile(xylo_network(rng, n_in, n_hidden, n_out, recurrent, False), rng, n_in, steps=4)
+
+
+def test_hidden_layers_share_the_hidden_pool_and_outputs_take_the_output_pool(rng):
+    compiled = _compile(xylo_network(rng, 6, 30, 3, True, False), rng, 6)
+    program = compiled.program
+    assert program.cores == 2 and list(compiled.partition.core_slot) == [0, 1]
+    assert [b.neurons_per_core for b in program.core_budgets()] == [1000, 8]

@@ -1,0 +1,134 @@
+"""Whole-layer mapping: every population on one core, for chips whose cores differ.
+
+Used when a target's cores do not split layers (Xylo's neuron pools, Speck's nine cores).
+The physical cores are the target's core groups on each of up to ``chip.max_chips`` chips.
+A core *fits* a set of populations when it may hold each of them (``holds``), holds no
+more than ``layers_per_core`` of them, their neuron entries (its ``neuron_layout``) fit
+``neurons_per_core``, every projection into them has a memory for its source kind, and
+each memory's entries (its layout) fit its capacity.
+
+- One layer per core (every group has ``layers_per_core = 1``): the assignment is a
+  minimum-cost bipartite matching of populations to the cores that fit them (scipy's
+  ``linear_sum_assignment``), the cost of a pair being the entries its core leaves unused
+  (neuron memory plus weight memories). It finds an assignment whenever one exists, and
+  among those the tightest, which keeps the large cores free.
+- Otherwise: first fit, populations in topological order, each onto the first core (by
+  index) that still fits it together with what the core holds already.
+
+Then each core's neurons may send to at most ``max_destination_cores`` other cores.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from snnmap.compilers.memory import describe, memory_for, neuron_entries, projection_entries, source_kind
+from snnmap.compilers.qgraph import QGraph
+from snnmap.errors import SnnmapError
+from snnmap.hw_models.target import Core, Target
+
+_UNFIT = 1e18
+
+
+class WholeLayerError(SnnmapError):
+    """No core, or no assignment, fits the network's layers."""
+
+
+def _role(qgraph: QGraph, name: str) -> str:
+    return "output" if name in set(qgraph.outputs.values()) else "hidden"
+
+
+def core_load(qgraph: QGraph, target: Target, core: Core, held: list[str]) -> tuple[int, list[int], str | None]:
+    """(neuron entries, entries per weight memory, the first reason ``held`` does not fit, with its fix, or None)."""
+    weight_bits = target.neuron.weight_bits
+    memories = core.weight_memories(weight_bits)
+    used = [0] * len(memories)
+    neurons = sum(neuron_entries(qgraph.populations[n].shape, core.neuron_layout) for n in held)
+    local = set(held)
+    reasons = []
+    for name in held:
+        role = _role(qgraph, name)
+        if core.holds not in ("any", role):
+            reasons.append(f"its {core.holds} cores cannot hold {'an' if role == 'output' else 'a'} {role} layer")
+        for p in qgraph.into(name):
+            kind = source_kind(qgraph, p, local)
+            m = memory_for(core, weight_bits, kind)
+            if m is None:
+                takes = ", ".join(sorted({x.sources for x in memories}))
+                reasons.append(f"no weight memory of the core takes synapses from {kind} sources ({p.src!r} -> {name!r}; it takes {takes}); "
+                               "connect the layer only to sources that core reads")
+                continue
+            used[m] += projection_entries(qgraph, p, memories[m].layout)
+    if core.layers_per_core and len(held) > core.layers_per_core:
+        reasons.append(f"a core holds at most {core.layers_per_core} layer{'s' if core.layers_per_core > 1 else ''}")
+    if neurons > core.neurons_per_core:
+        reasons.append(f"needs {neurons:,} neuron entries, the core has {core.neurons_per_core:,}; narrow the layer or use a larger target")
+    for memory, entries in zip(memories, used):
+        if entries > memory.entries:
+            reasons.append(f"needs {entries:,} entries in {describe(memory)}; narrow the layer or use a larger target")
+    return neurons, used, reasons[0] if reasons else None
+
+
+def _slack(qgraph: QGraph, target: Target, core: Core, name: str) -> float:
+    neurons, used, reason = core_load(qgraph, target, core, [name])
+    if reason:
+        return _UNFIT
+    memories = core.weight_memories(target.neuron.weight_bits)
+    return float(core.neurons_per_core - neurons + sum(m.entries - u for m, u in zip(memories, used)))
+
+
+def map_whole_layers(qgraph: QGraph, target: Target) -> tuple[dict[str, int], list[Core]]:
+    """Population -> physical core (chip * cores_per_chip + core index), and the physical cores' budgets."""
+    slots = target.chip.cores_per_chip * target.chip.max_chips
+    budgets = target.core_budget(np.arange(slots))
+    names = list(qgraph.populations)
+    if all(g.core.layers_per_core == 1 for g in target.core_groups):
+        cost = np.array([[_slack(qgraph, target, budgets[c], n) for c in range(slots)] for n in names])
+        _refuse_unfit(qgraph, target, names, cost, budgets)
+        if len(names) > slots:
+            raise WholeLayerError(f"the network has {len(names)} layers but {target.name} holds one layer per core on {slots} cores; "
+                                  "merge or remove layers")
+        rows, cols = linear_sum_assignment(cost)
+        if np.any(cost[rows, cols] >= _UNFIT):
+            raise WholeLayerError(f"no assignment of the network's {len(names)} layers to {target.name}'s {slots} cores fits every layer "
+                                  "(each fits some core, but not all at once); shrink the largest layers")
+        assignment = {names[r]: int(c) for r, c in zip(rows, cols)}
+    else:
+        assignment = {}
+        for name in names:
+            for c in range(slots):
+                held = [n for n, at in assignment.items() if at == c]
+                if core_load(qgraph, target, budgets[c], [*held, name])[2] is None:
+                    assignment[name] = c
+                    break
+            else:
+                raise WholeLayerError(f"layer {name!r} fits no core of {target.name}: {_reason(qgraph, target, name, budgets, assignment)}")
+    _check_destinations(qgraph, target, assignment, budgets)
+    return assignment, budgets
+
+
+def _reason(qgraph: QGraph, target: Target, name: str, budgets: list[Core], assignment: dict[str, int]) -> str:
+    """Why no core takes ``name``, from the cores that may hold its kind of layer (all cores if none may)."""
+    eligible = [c for c, core in enumerate(budgets) if core.holds in ("any", _role(qgraph, name))] or list(range(len(budgets)))
+    reasons = [core_load(qgraph, target, budgets[c], [n for n, at in assignment.items() if at == c] + [name])[2] for c in eligible]
+    reasons = [r for r in reasons if r]
+    return reasons[0] + ("" if len(set(reasons)) == 1 else f" (on core {eligible[0]}; other cores: {len(set(reasons)) - 1} other reason(s))")
+
+
+def _refuse_unfit(qgraph: QGraph, target: Target, names: list[str], cost: np.ndarray, budgets: list[Core]) -> None:
+    for i, name in enumerate(names):
+        if np.all(cost[i] >= _UNFIT):
+            raise WholeLayerError(f"layer {name!r} fits no core of {target.name}: {_reason(qgraph, target, name, budgets, {})}")
+
+
+def _check_destinations(qgraph: QGraph, target: Target, assignment: dict[str, int], budgets: list[Core]) -> None:
+    for core in sorted(set(assignment.values())):
+        limit = budgets[core].max_destination_cores
+        if not limit:
+            continue
+        sources = {n for n, c in assignment.items() if c == core}
+        destinations = {assignment[p.dst] for p in qgraph.projections if p.src in sources} - {core}
+        if len(destinations) > limit:
+            raise WholeLayerError(f"core {core} ({', '.join(sorted(sources))}) sends to {len(destinations)} cores, {target.name} allows "
+                                  f"{limit}; feed at most {limit} layers from one layer")
