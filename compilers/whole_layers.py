@@ -20,6 +20,8 @@ Then each core's neurons may send to at most ``max_destination_cores`` other cor
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -103,7 +105,7 @@ def map_whole_layers(qgraph: QGraph, target: Target) -> tuple[dict[str, int], li
                     assignment[name] = c
                     break
             else:
-                raise WholeLayerError(f"layer {name!r} fits no core of {target.name}: {_reason(qgraph, target, name, budgets, assignment)}")
+                raise WholeLayerError(_unfit(qgraph, target, name, budgets, assignment))
     _check_destinations(qgraph, target, assignment, budgets)
     return assignment, budgets
 
@@ -116,10 +118,41 @@ def _reason(qgraph: QGraph, target: Target, name: str, budgets: list[Core], assi
     return reasons[0] + ("" if len(set(reasons)) == 1 else f" (on core {eligible[0]}; other cores: {len(set(reasons)) - 1} other reason(s))")
 
 
+def _narrowed(qgraph: QGraph, name: str, width: int) -> QGraph:
+    """``qgraph`` with population ``name`` cut to its first ``width`` output channels (features) and the weights into it."""
+    pop = qgraph.populations[name]
+    projections = tuple(dataclasses.replace(p, weight=p.weight[:width]) if p.dst == name and p.op != "sumpool" else p for p in qgraph.projections)
+    populations = {**qgraph.populations, name: dataclasses.replace(pop, shape=(width, *pop.shape[1:]))}
+    return dataclasses.replace(qgraph, populations=populations, projections=projections)
+
+
+def widest_fit(qgraph: QGraph, target: Target, name: str, budgets: list[Core]) -> int:
+    """The most output channels (features) of layer ``name`` that fit some core on its own (0: none).
+
+    Every entry count grows with the width, so a binary search finds it."""
+    def fits(width: int) -> bool:
+        narrow = _narrowed(qgraph, name, width)
+        return any(core_load(narrow, target, core, [name])[2] is None for core in budgets)
+
+    lo, hi = 0, qgraph.populations[name].shape[0]
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        lo, hi = (mid, hi) if fits(mid) else (lo, mid - 1)
+    return lo
+
+
+def _unfit(qgraph: QGraph, target: Target, name: str, budgets: list[Core], assignment: dict[str, int]) -> str:
+    """The one-line refusal of a layer that fits no core, with the widest version of it that would fit alone."""
+    reason = _reason(qgraph, target, name, budgets, assignment)
+    widest = widest_fit(qgraph, target, name, budgets) if "narrow the layer" in reason else 0
+    hint = f"; the widest {name!r} that fits a core has {widest:,} of its {qgraph.populations[name].shape[0]:,} output channels" if widest else ""
+    return f"layer {name!r} fits no core of {target.name}: {reason}{hint}"
+
+
 def _refuse_unfit(qgraph: QGraph, target: Target, names: list[str], cost: np.ndarray, budgets: list[Core]) -> None:
     for i, name in enumerate(names):
         if np.all(cost[i] >= _UNFIT):
-            raise WholeLayerError(f"layer {name!r} fits no core of {target.name}: {_reason(qgraph, target, name, budgets, {})}")
+            raise WholeLayerError(_unfit(qgraph, target, name, budgets, {}))
 
 
 def _check_destinations(qgraph: QGraph, target: Target, assignment: dict[str, int], budgets: list[Core]) -> None:

@@ -222,7 +222,7 @@ def test_an_integrating_current_with_a_bias_is_refused_and_without_one_compiles(
 
 @pytest.mark.parametrize("n_in, n_hidden, n_out, recurrent, message", [
     (17, 8, 2, False, "the network has 17 input channels, xylo-audio2 takes 16; narrow the input layer"),
-    (4, 1001, 2, False, "layer 'hidden' fits no core of xylo-audio2: needs 1,001 neuron entries, the core has 1,000"),
+    (4, 1001, 2, False, "layer 'hidden' fits no core of xylo-audio2: needs 1,001 neuron entries, the core has 1,000; narrow the layer or use a larger target; the widest 'hidden' that fits a core has 1,000 of its 1,001 output channels"),
     (4, 8, 9, False, "layer 'output' fits no core of xylo-audio2: needs 9 neuron entries, the core has 8"),
     (4, 200, 2, True, r"layer 'hidden' fits no core of xylo-audio2: needs 3[0-9],[0-9]{3} entries in the 32,000-entry sparse memory for local sources"),
 ])
