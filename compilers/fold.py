@@ -29,8 +29,9 @@ one window op with stride ``S = s1 s2``, padding ``P = s1 p2 + p1`` and taps at 
 S = 2 times the conv's stride). Its weight at an offset is the sum of ``w2[t2] w1[t1]`` over
 the tap pairs that land on it, and its output size is the pair's (nested floor division). It
 is exact unless the second op's zero padding covers a position where the first op would read
-real input (an overlapping pool, or a pool whose windows leave the input's last rows out,
-before a padded conv); such a fold is refused, as is a padded pool after a conv with a bias
+real input. Where a pool's windows leave the input's last rows (columns) out, the folded conv
+is cropped to the rows the pool reads (``Conv2d.crop``), which makes it exact; where an
+overlapping pool reads under a padded conv's padding, the fold is refused, as is a padded pool after a conv with a bias
 (the border windows would sum fewer biases) and a padded ``count_include_pad=False``
 average next to a conv (its divisor varies by position, a conv's kernel does not).
 
@@ -136,20 +137,32 @@ def _widened(conv: ir.Conv2d, pool: ir.Node, taps: tuple[np.ndarray, np.ndarray]
     return out.astype(conv.weight.dtype)
 
 
+def read_extent(window: Window, size: int) -> int:
+    """One past the last input position ``window`` reads on an input of length ``size``."""
+    return min(size, (window.out(size) - 1) * window.stride - window.padding + (window.kernel - 1) * window.dilation + 1)
+
+
 def conv_after_pool(pool_name: str, pool: ir.Node, conv_name: str, conv: ir.Conv2d, in_shape: Shape) -> ir.Conv2d:
-    """The one conv equal to ``conv`` after ``pool`` on an input of ``in_shape``."""
+    """The one conv equal to ``conv`` after ``pool`` on an input of ``in_shape``. Where the
+    pool's windows leave the input's last rows (columns) out, the conv is cropped to what the
+    pool reads, so its zero padding stays padding."""
     _check_divisor(pool_name, pool, conv_name)
-    axes = []
+    if conv.crop is not None:
+        raise FoldError(f"{_describe(pool_name, pool)} cannot fold into Conv2d {conv_name!r}, which another pool already cropped; "
+                        "merge the two pools into one")
+    axes, crop = [], []
     for axis, (first, second) in enumerate(zip(_pool_windows(pool), _conv_windows(conv))):
-        if hides_input(first, second, in_shape[1 + axis]):
+        size = in_shape[1 + axis]
+        if hides_input(first, second, size) and hides_input(first, second, read_extent(first, size)):
             raise FoldError(f"{_describe(pool_name, pool)} cannot fold into Conv2d {conv_name!r} exactly: the conv's zero padding would hide input "
-                            f"{'rows' if axis == 0 else 'columns'} that the pool reads (its windows overlap or leave the input's last ones out); "
-                            "use a pool that tiles the input or a conv without padding")
+                            f"{'rows' if axis == 0 else 'columns'} that the pool's overlapping windows read; "
+                            "use a pool whose windows do not overlap or a conv without padding")
+        crop.append(read_extent(first, size) if hides_input(first, second, size) else size)
         composite, taps = compose(first, second)
         axes.append((composite, taps.T))
     (wy, ty), (wx, tx) = axes
     return ir.Conv2d(_widened(conv, pool, (ty, tx), (wy.kernel, wx.kernel)), conv.bias, (wy.stride, wx.stride), (wy.padding, wx.padding),
-                     (wy.dilation, wx.dilation), conv.groups)
+                     (wy.dilation, wx.dilation), conv.groups, None if tuple(crop) == tuple(in_shape[1:]) else tuple(crop))
 
 
 def conv_before_pool(conv_name: str, conv: ir.Conv2d, pool_name: str, pool: ir.Node, in_shape: Shape) -> ir.Conv2d:
@@ -222,10 +235,11 @@ class _View:
     def is_(self, name: str, cls: type | tuple[type, ...]) -> bool:
         return isinstance(self.nodes[name], cls)
 
-    def rebuilt(self, nodes: dict[str, ir.Node], edges: list[Edge], orphans: tuple[str, ...]) -> Graph:
+    def rebuilt(self, nodes: dict[str, ir.Node], edges: list[Edge], orphans: tuple[str, ...], metadata: dict | None = None) -> Graph:
         """A graph of ``nodes`` and ``edges`` without those of ``orphans`` that nothing reads any more."""
         dead = {n for n in orphans if not any(e.src == n for e in edges)}
-        return Graph({k: v for k, v in nodes.items() if k not in dead}, [e for e in edges if e.dst not in dead], self.graph.metadata)
+        return Graph({k: v for k, v in nodes.items() if k not in dead}, [e for e in edges if e.dst not in dead],
+                     self.graph.metadata if metadata is None else metadata)
 
 
 def _fold_conv_into_pool(view: _View, pool: str) -> Graph | None:
@@ -253,16 +267,32 @@ def _fold_pool_into_consumer(view: _View, pool: str) -> Graph | None:
             continue
         nodes, edges = dict(view.nodes), list(view.graph.edges)
         if view.is_(consumer, ir.Conv2d):
+            folded = [consumer]
             nodes[consumer] = conv_after_pool(pool, node, consumer, nodes[consumer], in_shape)
         elif view.is_(consumer, ir.Flatten) and (readers := view.out_of(consumer)) and all(
                 view.is_(r.dst, ir.Linear) and view.sole_source(r.dst) == consumer for r in readers):
+            folded = [r.dst for r in readers]
             for reader in readers:
                 nodes[reader.dst] = linear_after_pool(node, nodes[reader.dst], in_shape)
         else:
             continue
         edges[edges.index(edge)] = dataclasses.replace(edge, src=src)
-        return view.rebuilt(nodes, edges, (pool,))
+        return view.rebuilt(nodes, edges, (pool,), _record_pool(view, pool, folded))
     return None
+
+
+def _record_pool(view: _View, pool: str, layers: list[str]) -> dict:
+    """The graph metadata with, under "pooled_inputs", the pool each weight layer absorbed: the
+    weight shape and the (pooled) input shape it had before (what a chip that pools spikes in
+    hardware, as Speck does, stores) and the product of the pool kernels folded into it."""
+    node = view.nodes[pool]
+    records = dict(view.graph.metadata.get("pooled_inputs", {}))
+    for layer in layers:
+        before = records.get(layer) or {"weight_shape": list(np.shape(view.nodes[layer].weight)), "input_shape": list(view.shapes[pool]),
+                                        "pool": [1, 1], "stride": [1, 1]}
+        records[layer] = {**before, "pool": [a * b for a, b in zip(before["pool"], node.kernel_size)],
+                          "stride": [a * b for a, b in zip(before["stride"], node.stride)]}
+    return {**view.graph.metadata, "pooled_inputs": records}
 
 
 def _fold_linear_into_linear(view: _View, name: str) -> Graph | None:

@@ -212,7 +212,7 @@ class _Lowering:
                     raise LoweringError(f"grouped Conv2d {name!r} cannot read concatenated or selected channels")
                 weight = op.weight if op.groups != 1 else op.weight[:, channels]
                 projection = Projection(label, name, src, dst, "conv2d", np.asarray(weight, np.float64), index,
-                                        op.stride, op.padding, op.dilation, op.groups, tuple(op.weight.shape[2:]))
+                                        op.stride, op.padding, op.dilation, op.groups, tuple(op.weight.shape[2:]), crop=op.crop)
             else:
                 if len(channels) != ids.shape[0]:
                     raise LoweringError(f"pooling {name!r} cannot read concatenated channels")

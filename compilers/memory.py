@@ -30,31 +30,37 @@ def neuron_entries(shape: tuple[int, ...], layout: str) -> int:
     return math.prod(shape)
 
 
-def kernel_geometry(p: Projection, src_shape: tuple[int, ...]) -> tuple[int, int, int]:
-    """(c_in, kernel taps kh*kw, c_out) of a projection read as a convolution (a Linear on a
-    (C, H, W) source is a conv with an H x W kernel; on a flat source of n values, n channels of 1 x 1)."""
+def kernel_geometry(qgraph: QGraph, p: Projection) -> tuple[int, int, int]:
+    """(c_in, kernel taps kh*kw, c_out) of a projection read as a convolution, as a chip that
+    pools spikes in hardware stores it: a pool folded into the layer (graph metadata
+    "pooled_inputs") is undone, so the kernel is the layer's own on the pooled input. A Linear
+    on a (C, H, W) source is a conv with an H x W kernel; on a flat source of n values, n
+    channels of 1 x 1; c_in of a conv is its weight's (per group)."""
+    pooled = qgraph.metadata.get("pooled_inputs", {}).get(p.layer)
+    weight_shape = tuple(pooled["weight_shape"]) if pooled else p.weight.shape
+    src_shape = tuple(pooled["input_shape"]) if pooled else qgraph.source_shape(p.src)
+    c_out = p.weight.shape[0]  # the projection's own, which a narrowed layer changes
     if p.op == "conv2d":
-        c_out, per_group_in, kh, kw = p.weight.shape
-        return per_group_in * p.groups, kh * kw, c_out
-    out, columns = p.weight.shape
+        _, c_in, kh, kw = weight_shape
+        return c_in, kh * kw, c_out
+    _, columns = weight_shape
     if len(src_shape) == 3 and p.src_index is None and columns == math.prod(src_shape):
-        return src_shape[0], src_shape[1] * src_shape[2], out
-    return columns, 1, out
+        return src_shape[0], src_shape[1] * src_shape[2], c_out
+    return columns, 1, c_out
 
 
 def projection_entries(qgraph: QGraph, p: Projection, layout: str) -> int:
     """Entries projection ``p`` takes in a memory of ``layout``."""
-    src_shape = qgraph.source_shape(p.src)
     if layout == "kernel_power_of_two":
         if p.op == "sumpool":
             return 0
-        c_in, taps, c_out = kernel_geometry(p, src_shape)
+        c_in, taps, c_out = kernel_geometry(qgraph, p)
         return c_in << (_pow2_bits(taps) + _pow2_bits(c_out))
     if layout == "kernel" and p.op == "conv2d":
         return int(p.weight.size)
     if p.op == "linear":
         return int(p.weight.size if layout != "sparse" else np.count_nonzero(p.weight))
-    _, _, weight = expand(p, src_shape, qgraph.populations[p.dst].shape, np.int16)
+    _, _, weight = expand(p, qgraph.source_shape(p.src), qgraph.populations[p.dst].shape, np.int16)
     return int(weight.size if layout != "sparse" else np.count_nonzero(weight))
 
 

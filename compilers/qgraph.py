@@ -6,7 +6,8 @@ inputs). Flatten and Concat do not survive: they only reindex, and projections c
 that reindexing as ``src_index``. A projection's input is
 
 - ``linear``: ``x = flat(src)[src_index]`` (all of ``flat(src)`` when None), then ``W @ x``;
-- ``conv2d``: ``x = src[src_index]`` (a channel selection; all channels when None), then
+- ``conv2d``: ``x = src[src_index]`` (a channel selection; all channels when None), cropped
+  to its top-left ``crop`` rows and columns where set, then
   ``conv2d(x, W, stride, padding, dilation, groups)``;
 - ``sumpool``: ``x = src[src_index]``, then ``W * sum over each window`` (W a scalar).
 
@@ -77,6 +78,7 @@ class Projection:
     kernel_size: tuple[int, int] = (1, 1)
     shift: int = 0
     delay: int = 0
+    crop: tuple[int, int] | None = None  # conv2d: it reads only the top-left crop of its source map
 
     def with_weight(self, weight: np.ndarray, shift: int) -> Projection:
         return dataclasses.replace(self, weight=weight, shift=shift)

@@ -51,6 +51,7 @@ def expand(p: Projection, src_shape: tuple[int, ...], dst_shape: tuple[int, ...]
         source_cols = np.arange(columns, dtype=np.int32) if p.src_index is None else p.src_index.astype(np.int32)
         return np.tile(source_cols, out), np.repeat(np.arange(out, dtype=np.int32), columns), p.weight.astype(weight_dtype).ravel()
     _, height, width = src_shape
+    rows, columns = (height, width) if p.crop is None else p.crop  # taps outside a crop are no synapses
     c_out, out_h, out_w = dst_shape
     channels = np.arange(src_shape[0] if p.src_index is None else len(p.src_index), dtype=np.int32)
     src_channel = channels if p.src_index is None else p.src_index.astype(np.int32)
@@ -66,9 +67,9 @@ def expand(p: Projection, src_shape: tuple[int, ...], dst_shape: tuple[int, ...]
         pair_weight = lambda ky, kx: np.full(channels.size, p.weight, weight_dtype)  # noqa: E731
     taps = []
     for ky in range(p.kernel_size[0]):
-        oy, iy = _axis_taps(height, out_h, p.kernel_size[0], p.stride[0], p.padding[0], p.dilation[0], ky)
+        oy, iy = _axis_taps(rows, out_h, p.kernel_size[0], p.stride[0], p.padding[0], p.dilation[0], ky)
         for kx in range(p.kernel_size[1]):
-            ox, ix = _axis_taps(width, out_w, p.kernel_size[1], p.stride[1], p.padding[1], p.dilation[1], kx)
+            ox, ix = _axis_taps(columns, out_w, p.kernel_size[1], p.stride[1], p.padding[1], p.dilation[1], kx)
             taps.append((ky, kx, ((oy[:, None] * out_w + ox[None, :]).ravel().astype(np.int32),
                                   (iy[:, None] * width + ix[None, :]).ravel().astype(np.int32))))
     total = sum(pairs_out.size * out_pos.size for *_, (out_pos, _) in taps)

@@ -4,8 +4,9 @@ Used when a target's cores do not split layers (Xylo's neuron pools, Speck's nin
 The physical cores are the target's core groups on each of up to ``chip.max_chips`` chips.
 A core *fits* a set of populations when it may hold each of them (``holds``), holds no
 more than ``layers_per_core`` of them, their neuron entries (its ``neuron_layout``) fit
-``neurons_per_core``, every projection into them has a memory for its source kind, and
-each memory's entries (its layout) fit its capacity.
+``neurons_per_core``, their biased output channels fit ``bias_entries``, every projection
+into them has a memory for its source kind, and each memory's entries (its layout) fit its
+capacity.
 
 - One layer per core (every group has ``layers_per_core = 1``): the assignment is a
   minimum-cost bipartite matching of populations to the cores that fit them (scipy's
@@ -43,33 +44,44 @@ def _role(qgraph: QGraph, name: str) -> str:
 
 def core_load(qgraph: QGraph, target: Target, core: Core, held: list[str]) -> tuple[int, list[int], str | None]:
     """(neuron entries, entries per weight memory, the first reason ``held`` does not fit, with its fix, or None)."""
+    neurons, used, problems = _load(qgraph, target, core, held)
+    return neurons, used, problems[0][1] if problems else None
+
+
+def _load(qgraph: QGraph, target: Target, core: Core, held: list[str]) -> tuple[int, list[int], list[tuple[float, str]]]:
+    """(neuron entries, entries per weight memory, [(needed / available, reason)] of every budget ``held`` breaks)."""
     weight_bits = target.neuron.weight_bits
     memories = core.weight_memories(weight_bits)
     used = [0] * len(memories)
     neurons = sum(neuron_entries(qgraph.populations[n].shape, core.neuron_layout) for n in held)
     local = set(held)
-    reasons = []
+    problems: list[tuple[float, str]] = []
     for name in held:
         role = _role(qgraph, name)
         if core.holds not in ("any", role):
-            reasons.append(f"its {core.holds} cores cannot hold {'an' if role == 'output' else 'a'} {role} layer")
+            problems.append((np.inf, f"its {core.holds} cores cannot hold {'an' if role == 'output' else 'a'} {role} layer"))
         for p in qgraph.into(name):
             kind = source_kind(qgraph, p, local)
             m = memory_for(core, weight_bits, kind)
             if m is None:
                 takes = ", ".join(sorted({x.sources for x in memories}))
-                reasons.append(f"no weight memory of the core takes synapses from {kind} sources ({p.src!r} -> {name!r}; it takes {takes}); "
-                               "connect the layer only to sources that core reads")
+                problems.append((np.inf, f"no weight memory of the core takes synapses from {kind} sources ({p.src!r} -> {name!r}; it takes {takes}); "
+                                         "connect the layer only to sources that core reads"))
                 continue
             used[m] += projection_entries(qgraph, p, memories[m].layout)
     if core.layers_per_core and len(held) > core.layers_per_core:
-        reasons.append(f"a core holds at most {core.layers_per_core} layer{'s' if core.layers_per_core > 1 else ''}")
+        problems.append((np.inf, f"a core holds at most {core.layers_per_core} layer{'s' if core.layers_per_core > 1 else ''}"))
     if neurons > core.neurons_per_core:
-        reasons.append(f"needs {neurons:,} neuron entries, the core has {core.neurons_per_core:,}; narrow the layer or use a larger target")
+        problems.append((neurons / core.neurons_per_core,
+                         f"needs {neurons:,} neuron entries, the core has {core.neurons_per_core:,}; narrow the layer or use a larger target"))
+    biases = sum(qgraph.populations[n].shape[0] for n in held if np.any(qgraph.populations[n].bias))
+    if core.bias_entries and biases > core.bias_entries:
+        problems.append((biases / core.bias_entries,
+                         f"needs {biases:,} bias entries, the core has {core.bias_entries:,}; narrow the layer or train it without a bias"))
     for memory, entries in zip(memories, used):
         if entries > memory.entries:
-            reasons.append(f"needs {entries:,} entries in {describe(memory)}; narrow the layer or use a larger target")
-    return neurons, used, reasons[0] if reasons else None
+            problems.append((entries / max(memory.entries, 1), f"needs {entries:,} entries in {describe(memory)}; narrow the layer or use a larger target"))
+    return neurons, used, problems
 
 
 def _slack(qgraph: QGraph, target: Target, core: Core, name: str) -> float:
@@ -111,11 +123,11 @@ def map_whole_layers(qgraph: QGraph, target: Target) -> tuple[dict[str, int], li
 
 
 def _reason(qgraph: QGraph, target: Target, name: str, budgets: list[Core], assignment: dict[str, int]) -> str:
-    """Why no core takes ``name``, from the cores that may hold its kind of layer (all cores if none may)."""
+    """Why no core takes ``name``: the broken budget of the core that comes closest (the smallest
+    needed / available), among the cores that may hold its kind of layer (all cores if none may)."""
     eligible = [c for c, core in enumerate(budgets) if core.holds in ("any", _role(qgraph, name))] or list(range(len(budgets)))
-    reasons = [core_load(qgraph, target, budgets[c], [n for n, at in assignment.items() if at == c] + [name])[2] for c in eligible]
-    reasons = [r for r in reasons if r]
-    return reasons[0] + ("" if len(set(reasons)) == 1 else f" (on core {eligible[0]}; other cores: {len(set(reasons)) - 1} other reason(s))")
+    problems = [max(_load(qgraph, target, budgets[c], [n for n, at in assignment.items() if at == c] + [name])[2]) for c in eligible]
+    return min(problems)[1]
 
 
 def _narrowed(qgraph: QGraph, name: str, width: int) -> QGraph:

@@ -128,7 +128,9 @@ class Core:
     a network output; "hidden": the others); `split_layers` false keeps each population on
     one core; `layers_per_core` (0: any) bounds the populations a core holds;
     `neuron_layout` "power_of_two" counts a (C, H, W) population as C * 2**(ceil(log2 H) +
-    ceil(log2 W)) neuron entries (Speck's neuron memory addressing), "packed" as its size.
+    ceil(log2 W)) neuron entries (Speck's neuron memory addressing), "packed" as its size;
+    `bias_entries` (0: no separate bias memory) bounds the output channels with a bias that
+    a core's layers hold (Speck: 1,024).
     `memory` lists the core's weight memories; empty: one "any"/expanded (or kernel)
     memory of synapse_memory_bits.
     """
@@ -146,15 +148,16 @@ class Core:
     split_layers: bool = True
     layers_per_core: int = bounded(0, 1 << 20, default=0)
     neuron_layout: Literal["packed", "power_of_two"] = "packed"
+    bias_entries: int = bounded(0, 1 << 32, default=0)
     memory: tuple[WeightMemory, ...] = ()
 
     def __post_init__(self) -> None:
         check_fields(self)
         if not isinstance(self.memory, tuple) or not all(isinstance(m, WeightMemory) for m in self.memory):
             raise FieldError("Core", "memory", "must be an array of tables [[core.memory]] with keys sources, layout, entries, entry_bits")
-        if self.split_layers and (self.memory or self.neuron_layout != "packed" or self.layers_per_core or self.holds != "any"):
+        if self.split_layers and (self.memory or self.neuron_layout != "packed" or self.layers_per_core or self.holds != "any" or self.bias_entries):
             raise FieldError("Core", "split_layers", "= true (a layer may span cores) works with the default memory, packed neurons and no "
-                             "holds or layers_per_core rule; set split_layers = false to map whole layers with those rules")
+                             "holds, layers_per_core or bias_entries rule; set split_layers = false to map whole layers with those rules")
 
     def weight_memories(self, weight_bits: int) -> tuple[WeightMemory, ...]:
         """The core's memories; the default one holds every synapse in synapse_memory_bits."""

@@ -73,6 +73,7 @@ class _Evaluator:
         x = args[0]
         match node:
             case ir.Conv2d():
+                x = x if node.crop is None else x[..., :node.crop[0], :node.crop[1]]
                 return F.conv2d(x, p["weight"], p.get("bias"), node.stride, node.padding, node.dilation, node.groups)
             case ir.Linear():
                 return F.linear(x, p["weight"], p.get("bias"))

@@ -92,11 +92,15 @@ def silence_note(table, outputs: set[str]) -> str:
 
 def expected_run(against: str) -> Callable:
     """What ``verify --against`` compares the simulator with: ``run(qgraph, inputs) -> IntegerRun``,
-    snnmap's integer reference or a vendor simulator (``xylosim``)."""
+    snnmap's integer reference or a vendor or peer simulator (``xylosim``, ``sinabs``)."""
     if against == "reference":
         from snnmap.reference import run_reference
 
         return run_reference
+    if against == "sinabs":
+        from snnmap.chips.speck import sinabs_run
+
+        return sinabs_run
     from snnmap.chips.xylo import xylosim_run
 
     return {"xylosim": xylosim_run}[against]

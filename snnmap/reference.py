@@ -36,6 +36,7 @@ def apply_projection(p: Projection, x: torch.Tensor, dst_shape: tuple[int, ...])
         return (flat @ weight.T).reshape(batch, *dst_shape)
     x = x if index is None else x[:, index]
     if p.op == "conv2d":
+        x = x if p.crop is None else x[..., :p.crop[0], :p.crop[1]]
         return F.conv2d(x, weight, None, p.stride, p.padding, p.dilation, p.groups)
     return F.avg_pool2d(x, p.kernel_size, p.stride, p.padding, divisor_override=1) * weight
 

@@ -174,12 +174,12 @@ def _spiking_conv(bias=None) -> tuple[str, ir.Node]:
     return "conv", ir.Conv2d(np.full((2, 1, 3, 3), 0.25, np.float32), bias, 1, 1)
 
 
-HIDES = r"{} 'pool' cannot fold into Conv2d 'conv' exactly: the conv's zero padding would hide input rows that the pool reads"
+HIDES = r"{} 'pool' cannot fold into Conv2d 'conv' exactly: the conv's zero padding would hide input rows that the pool's overlapping windows read"
 
 
 @pytest.mark.parametrize("ops, size, message", [
     ((("pool", ir.SumPool2d(2)), _spiking_conv()), 8, None),
-    ((("pool", ir.SumPool2d(2)), _spiking_conv()), 9, HIDES.format("SumPool2d")),  # the pool leaves row 8 out, the padded conv reads it
+    ((("pool", ir.SumPool2d(2)), _spiking_conv()), 9, None),  # the pool leaves row 8 out: the folded conv is cropped to rows 0..7
     ((("pool", ir.AvgPool2d(3, 2)), _spiking_conv()), 9, HIDES.format("AvgPool2d")),  # overlapping windows reach under the padding
     ((("pool", ir.AvgPool2d(3, 1, 1, count_include_pad=False)), _spiking_conv()), 8, r"count_include_pad=False and padding \[1, 1\] divides border"),
     ((_spiking_conv(f32([0.5, 0.25])), ("pool", ir.SumPool2d(3, 1, 1))), 8, r"SumPool2d 'pool' pads the currents of Conv2d 'conv'"),
@@ -189,7 +189,9 @@ def test_folds_that_would_not_be_exact_are_refused_in_one_line(ops, size, messag
     graph = _chain(*ops, shape=(1, size, size))
     if message is None:
         x = (np.random.default_rng(0).random((1, 3, 1, size, size)) < 0.5).astype(np.float32)
-        np.testing.assert_array_equal(_spikes_and_membranes(fold(graph), x)["lif/membrane"], _spikes_and_membranes(graph, x)["lif/membrane"])
+        folded = fold(graph)
+        assert folded.nodes["conv"].crop == (None if size % 2 == 0 else (size - 1, size - 1))
+        np.testing.assert_array_equal(_spikes_and_membranes(folded, x)["lif/membrane"], _spikes_and_membranes(graph, x)["lif/membrane"])
         return
     with pytest.raises(FoldError, match=message) as info:
         fold(graph)

@@ -116,9 +116,10 @@ def register(sub) -> None:
     ver.add_argument("--sequences", type=positive, metavar="N", help="with a dataset --input: only its first N sequences (default all)")
     ver.add_argument("--workers", type=positive, metavar="N",
                      help=f"with a dataset --input: processes verifying sequences in parallel (default all cores, here {os.cpu_count()})")
-    ver.add_argument("--against", choices=("reference", "xylosim"), default="reference",
-                     help="what to compare the simulator with: snnmap's PyTorch integer reference (default) or SynSense's "
-                          "XyloSim for a network compiled for Xylo's neurons (needs the xylo extra)")
+    ver.add_argument("--against", choices=("reference", "xylosim", "sinabs"), default="reference",
+                     help="what to compare the simulator with: snnmap's PyTorch integer reference (default), SynSense's "
+                          "XyloSim for a network compiled for xylo-audio2 (needs the xylo extra), or sinabs' Speck model for one "
+                          "compiled for speck (pip install --no-deps sinabs==3.1.3 pbr)")
     ver.set_defaults(run=cmd_verify)
 
     demo = sub.add_parser("demo", help="compile, verify and report the bundled LidarSNN in one go",

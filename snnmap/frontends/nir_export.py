@@ -134,6 +134,8 @@ def export_nodes(graph: Graph, *, dt: float = DEFAULT_DT, discretisation: Discre
                 concats[name] = {"concat": concat, "axis": graph.nodes[concat].axis, "parts": parts}
             case ir.Linear():
                 add(name, _linear(node.weight, node.bias), in_shape, shape)
+            case ir.Conv2d() if node.crop is not None:
+                raise NIRError(f"Conv2d {name!r} reads a crop of its input (a folded pool's), which NIR cannot say; export the graph before folding")
             case ir.Conv2d():
                 add(name, _conv(node, node.weight, node.bias, in_shape), in_shape, shape)
             case ir.SumPool2d() | ir.AvgPool2d() | ir.MaxPool2d():

@@ -205,6 +205,9 @@ def _output_shape(node: Node, inputs: list[Shape]) -> Shape:
                      f"input has {shape[0] if len(shape) == 3 else list(shape)} channels, weight expects {w.shape[1] * node.groups}")
             _require(min(node.dilation) > 0, "dilation must be positive")
             _check_bias(node.bias, w.shape[0])
+            if node.crop is not None:
+                _require(0 < min(node.crop) and all(c <= s for c, s in zip(node.crop, shape[1:])), f"crop {list(node.crop)} must lie within the input {list(shape[1:])}")
+                shape = (shape[0], *node.crop)
             return (w.shape[0], *_spatial(node, shape, w.shape[2:], node.dilation))
         case n.Linear():
             w = node.weight

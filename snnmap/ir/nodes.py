@@ -92,7 +92,9 @@ class Output(Node):
 
 @dataclass(frozen=True, eq=False)
 class Conv2d(Node):
-    """``weight`` [C_out, C_in/groups, kH, kW]; ``bias`` [C_out] or None."""
+    """``weight`` [C_out, C_in/groups, kH, kW]; ``bias`` [C_out] or None. ``crop`` (not in NIR;
+    only the fold pass sets it): the conv reads the top-left ``crop`` rows and columns of its
+    input, as if the rest were not there (a folded pool's windows leave the rest out)."""
 
     op: ClassVar[str] = "Conv2d"
     weight: np.ndarray
@@ -101,10 +103,13 @@ class Conv2d(Node):
     padding: tuple[int, int] = (0, 0)
     dilation: tuple[int, int] = (1, 1)
     groups: int = 1
+    crop: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         for name in ("stride", "padding", "dilation"):
             object.__setattr__(self, name, _pair(getattr(self, name)))
+        if self.crop is not None:
+            object.__setattr__(self, "crop", _pair(self.crop))
 
 
 @dataclass(frozen=True, eq=False)
