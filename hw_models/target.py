@@ -93,6 +93,9 @@ class Energy:
     """Energy per operation in pJ and static power in mW.
 
     mac_pj and ac_pj are the conventional-arithmetic figures used for the CNN comparison.
+    spike_packet_pj is charged per packet (one per spike and destination core, SANA-FE's
+    message); spike_generated_pj (optional, default 0) once per spike a neuron emits, as
+    SANA-FE's soma ``energy_spike_out``.
     """
 
     synaptic_op_pj: float = bounded(0.0)
@@ -104,6 +107,7 @@ class Energy:
     static_power_mw: float = bounded(0.0)
     mac_pj: float = bounded(0.0)
     ac_pj: float = bounded(0.0)
+    spike_generated_pj: float = bounded(0.0, default=0.0)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -115,7 +119,20 @@ class Timing:
 
     barrier_model "linear": barrier_ns(t) interpolates linearly between barrier_min_ns at 1
     tile and barrier_max_ns at barrier_max_tiles tiles and extrapolates beyond;
-    "constant": always barrier_min_ns.
+    "constant": always barrier_min_ns; "table": the entry of barrier_table
+    (``[[tiles, ns], ...]``, tiles ascending from 1) with the most tiles <= t, as SANA-FE's
+    ``latency_sync`` table.
+
+    step_model "waves" (default): the simulator's step latency (its waves, or under synaptic
+    delay 1 its busiest core over all waves). "core_pipelines" and "message_fifo": each core
+    runs a neuron pipeline (``neuron_update_ns`` per neuron, ``neuron_update_active_ns`` more
+    per active one, ``spike_generated_ns`` per spike, ``spike_packet_ns`` per packet sent)
+    beside a receiving pipeline (``message_in_ns`` per packet, ``synaptic_op_ns`` per synapse),
+    as SANA-FE's cores; the first takes the slower pipeline of the slowest core (SANA-FE's
+    "simple" model), the second serves each packet when it arrives, first come first served
+    (its "detailed" model; with ``link_buffer_packets`` > 0 also its congestion estimate,
+    links holding that many packets per hop); see ``snnmap.reports.cost.step_latency_cycles``.
+    The three per-event times and link_buffer_packets default to 0.
     """
 
     clock_mhz: float = bounded(1e-6)
@@ -124,10 +141,16 @@ class Timing:
     spike_packet_ns: float = bounded(0.0)
     hop_east_west_ns: float = bounded(0.0)
     hop_north_south_ns: float = bounded(0.0)
-    barrier_model: Literal["linear", "constant"]
+    barrier_model: Literal["linear", "constant", "table"]
     barrier_min_ns: float = bounded(0.0)
     barrier_max_ns: float = bounded(0.0)
     barrier_max_tiles: int = bounded(1, 1 << 32)
+    neuron_update_active_ns: float = bounded(0.0, default=0.0)
+    spike_generated_ns: float = bounded(0.0, default=0.0)
+    message_in_ns: float = bounded(0.0, default=0.0)
+    step_model: Literal["waves", "core_pipelines", "message_fifo"] = "waves"
+    barrier_table: tuple[tuple[int, float], ...] = ()
+    link_buffer_packets: int = bounded(0, 1 << 20, default=0)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -138,9 +161,25 @@ class Timing:
                 f"= {self.barrier_max_ns} is below barrier_min_ns = {self.barrier_min_ns}; "
                 "use a value >= barrier_min_ns",
             )
+        table = self.barrier_table
+        fix = "write [[tiles, ns], ...] with whole tiles ascending from 1 and ns >= 0"
+        try:
+            pairs = tuple((entry[0], entry[1]) for entry in table) if isinstance(table, (list, tuple)) else None
+        except (TypeError, IndexError, KeyError):
+            pairs = None
+        ok = pairs is not None and all(
+            len(entry) == 2 and type(t) is int and t >= 1 and isinstance(ns, (int, float)) and not isinstance(ns, bool) and ns >= 0
+            for entry, (t, ns) in zip(table, pairs))
+        if not ok or [t for t, _ in pairs] != sorted({t for t, _ in pairs}) or (pairs and pairs[0][0] != 1):
+            raise FieldError("Timing", "barrier_table", f"is not a table of (tiles, ns) pairs; {fix}")
+        object.__setattr__(self, "barrier_table", tuple((int(t), float(ns)) for t, ns in pairs))
+        if self.barrier_model == "table" and not pairs:
+            raise FieldError("Timing", "barrier_table", f"is empty but barrier_model = \"table\"; {fix}")
 
     def barrier_ns(self, tiles: int) -> float:
         """Barrier time of one timestep across `tiles` (>= 1) participating tiles."""
+        if self.barrier_model == "table":
+            return next(ns for t, ns in reversed(self.barrier_table) if t <= max(tiles, 1))
         if self.barrier_model == "constant" or self.barrier_max_tiles == 1:
             return self.barrier_min_ns
         slope = (self.barrier_max_ns - self.barrier_min_ns) / (self.barrier_max_tiles - 1)

@@ -96,9 +96,18 @@ def test_builtin_loads() -> None:
     )
 
 
+def _unused_optional(target: Target, path: str) -> bool:
+    """An optional [energy] or [timing] key the file leaves out (at its default): nothing to cite."""
+    section, _, name = path.partition(".")
+    if section not in ("energy", "timing"):
+        return False
+    f = next(f for f in dataclasses.fields(getattr(target, section)) if f.name == name)
+    return f.default is not dataclasses.MISSING and getattr(getattr(target, section), name) == f.default
+
+
 def test_builtin_cites_every_number() -> None:
     t = load_target("generic-core")
-    leaves = [p for p in field_paths() if "." in p]
+    leaves = [p for p in field_paths() if "." in p and not _unused_optional(t, p)]
     assert [p for p in leaves if t.source(p) is None] == []
     commented = {}
     section = ""
