@@ -18,6 +18,11 @@ Energy (pJ), every figure cited in ``sources``::
     hops_ew, hops_ns= hops * energy.hop_east_west_pj, hops * energy.hop_north_south_pj
     dense_macs      = dense-input MACs * energy.synaptic_op_pj  (as the simulator times a MAC as one SOP)
     static          = energy.static_power_mw * run time (mW * ns = pJ), once for the whole system
+    spikes          = spikes emitted * energy.spike_generated_pj  (only where the target prices it, > 0)
+
+Latency per step: the trace's (the simulator's waves) unless ``timing.step_model`` is
+"core_pipelines", then :func:`step_latency_cycles` (each core's send and receive pipelines
+side by side, as SANA-FE; see ``hw_models.target.Timing``).
 
 CNN comparison, "compute-only" and "memory-inclusive" side by side (TARGETS.md, Horowitz,
 ISSCC 2014, 45 nm): compute-only charges the CNN twin ``MACs * energy.mac_pj`` and the SNN
@@ -105,6 +110,7 @@ Totals (``report.totals``, JSON ``totals``), one line per key: ``key`` [unit]: m
 - ``energy_hops_ns_pj`` [pJ]: hops_ns * hop_north_south_pj
 - ``energy_dense_macs_pj`` [pJ]: dense_macs * synaptic_op_pj
 - ``energy_static_pj`` [pJ]: static_power_mw * run_time_us * 1000 (mW * us = nJ)
+- ``energy_spikes_pj`` [pJ]: spikes * spike_generated_pj, a ninth term of energy_pj (present only when the target's spike_generated_pj > 0)
 - ``energy_pj`` [pJ]: on-target energy estimate, the sum of the eight energy terms
 - ``energy_per_step_pj`` [pJ/step]: energy_pj / frames
 - ``latency_cycles`` [cycles]: mean timestep latency (slowest core + network + barrier)
@@ -126,6 +132,7 @@ import json
 import math
 import os
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -136,6 +143,7 @@ import pandas as pd
 from snnmap.atomic import atomic_write
 from snnmap.compilers.program import Program
 from snnmap.compilers.routing import route
+from snnmap.encoding import quantize_input
 from snnmap.errors import SnnmapError
 from snnmap.hw_models.target import Energy, Target, Timing
 from snnmap.sim.engine import Trace
@@ -248,9 +256,12 @@ class CostReport:
         return paths
 
 
-def cost_report(program: Program, trace: Trace, *, target: Target | None = None) -> CostReport:
-    """Cost of the run ``trace`` of ``program``, priced with ``target`` (default ``program.target``)."""
+def cost_report(program: Program, trace: Trace, *, target: Target | None = None,
+                inputs: Mapping[str, np.ndarray] | None = None) -> CostReport:
+    """Cost of the run ``trace`` of ``program``, priced with ``target`` (default ``program.target``);
+    ``inputs``, the run's inputs, time the host's packets exactly under ``step_model = "message_fifo"``."""
     target = target or program.target
+    run_inputs = inputs
     e, core, neuron = target.energy, target.core, target.neuron
     steps, batch = trace.latency_cycles.shape
     frames = steps * batch
@@ -345,11 +356,12 @@ def cost_report(program: Program, trace: Trace, *, target: Target | None = None)
     layers["cnn_macs"] = layers["cnn_macs_per_step"] * frames
     for stem, figure in _ENERGY_TERMS.items():
         layers[f"energy_{stem}_pj"] = layers[stem] * getattr(e, figure)
-    layers["energy_pj"] = layers[[f"energy_{stem}_pj" for stem in _ENERGY_TERMS]].sum(axis=1)
+    layers["energy_pj"] = layers[[f"energy_{stem}_pj" for stem in _ENERGY_TERMS]].sum(axis=1) + layers["spikes"] * e.spike_generated_pj
     layers = _tidy(layers[LAYER_COLUMNS])
 
     stored = count(syn_core, cores) + core_dense
     energy_core = sum(per_core[{"dense_macs": "macs"}.get(stem, stem)] * getattr(e, figure) for stem, figure in _ENERGY_TERMS.items())
+    energy_core = energy_core + count(program.core_of, cores, emitted[:n]) * e.spike_generated_pj
     cores_table = _tidy(pd.DataFrame({
         "core": np.arange(cores), "chip": program.core_chip, "row": program.core_row, "col": program.core_col,
         "layers": [",".join(pops[i].name for i in np.nonzero(neurons_at[:, c])[0]) for c in range(cores)],
@@ -364,7 +376,7 @@ def cost_report(program: Program, trace: Trace, *, target: Target | None = None)
         "hops_ns": per_core["hops_ns"], "dense_macs": per_core["macs"], "busy_cycles": per_core["cycles"], "energy_pj": energy_core,
     })[CORE_COLUMNS])
 
-    totals = _totals(program, trace, target, layers, per_core, frames)
+    totals = _totals(program, trace, target, layers, per_core, frames, run_inputs)
     comparison = pd.DataFrame([
         {"estimate": "compute-only (Horowitz 45 nm)", "cnn_pj": totals["cnn_compute_pj"], "snn_pj": totals["snn_compute_pj"],
          "basis": "CNN: MACs x mac_pj; SNN: SOPs x ac_pj + dense MACs x mac_pj"},
@@ -375,13 +387,260 @@ def cost_report(program: Program, trace: Trace, *, target: Target | None = None)
          "basis": "the target's own figures: SOPs, neuron updates, packets, hops, dense MACs, static"},
     ])
     comparison.insert(3, "cnn_over_snn", comparison["cnn_pj"] / comparison["snn_pj"].where(comparison["snn_pj"] > 0))
-    sources = {f"energy.{f.name}": target.source(f"energy.{f.name}") or "not cited in the target file" for f in dataclasses.fields(Energy)}
-    sources |= {f"timing.{f.name}": program.target.source(f"timing.{f.name}") or "not cited in the target file" for f in dataclasses.fields(Timing)}
+    sources = {f"energy.{f.name}": target.source(f"energy.{f.name}") or "not cited in the target file" for f in _used(Energy, target.energy)}
+    sources |= {f"timing.{f.name}": program.target.source(f"timing.{f.name}") or "not cited in the target file"
+                for f in _used(Timing, program.target.timing)}
     sources["horowitz.sram_read_64bit_32kb"] = HOROWITZ_SRAM
     model = {"name": totals["model"], "alpha": totals["alpha"], "gain": totals["gain"],
              "source": program.metadata.get("frontend"), "snnmap_version": program.metadata.get("snnmap_version")}
     return CostReport(model, {"name": target.name, "description": target.description, "origin": target.origin},
                       totals, layers, cores_table, comparison, sources)
+
+
+def _used(cls: type, value: Any) -> list[dataclasses.Field]:
+    """The fields of an Energy or Timing table, less the optional ones left at their default
+    (so a target that does not use them reports as before)."""
+    return [f for f in dataclasses.fields(cls) if f.default is dataclasses.MISSING or getattr(value, f.name) != f.default]
+
+
+def step_latency_cycles(program: Program, trace: Trace, inputs: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
+    """Latency of every step and sample ``[T, B]`` in cycles under ``program.target.timing.step_model``.
+
+    "waves": ``trace.latency_cycles``. The other two models give each core two pipelines
+    that run side by side, as SANA-FE's cores do: one updates the core's neurons in order and
+    sends their packets, the other receives packets. Per step, sample and core::
+
+        send      = neurons * neuron_update_ns + active * neuron_update_active_ns
+                    + spikes * spike_generated_ns + packets sent * spike_packet_ns
+        service   = message_in_ns + synapses * synaptic_op_ns       (one received packet)
+
+    "core_pipelines" (SANA-FE's "simple" model): ``step = max over cores of
+    max(send, sum of service) + barrier``. "message_fifo" (SANA-FE's "detailed" model without
+    its congestion estimate): a neuron's packets leave when the sending pipeline reaches it
+    (the updates before it, then ``spike_packet_ns`` per packet), arrive after their route
+    (``hops_ew * hop_east_west_ns + hops_ns * hop_north_south_ns``) and queue first come,
+    first served at the receiving core in order of sending; with arrivals a and services s,
+    packet i finishes at ``S_i + max over j <= i of (a_j - S_{j-1})``, S the running sum of s.
+    ``step = max(last neuron update of any core, last packet served) + barrier``. The trace
+    counts active updates per core, not per neuron, so a silent neuron is taken as active
+    with its core's share of active silent neurons. The host sends the input packets from
+    tile (0, 0), ``spike_packet_ns`` each: in input order when ``inputs`` (the run's inputs
+    ``{name: [T, B, ...]}``) are given, else in order of destination core.
+    """
+    timing = program.target.timing
+    if timing.step_model == "waves":
+        return trace.latency_cycles
+    from scipy import sparse
+
+    steps, batch = trace.latency_cycles.shape
+    frames, n, cores = steps * batch, program.neurons, program.cores
+    spikes = np.zeros((frames, n))
+    for pop in program.populations:
+        spikes[:, pop.offset:pop.offset + pop.size] = trace.spikes[pop.name].reshape(frames, pop.size)
+    routes = np.diff(program.route_indptr)[:n]
+    route_source = np.repeat(np.arange(n), routes)
+    route_core = program.route_core[: route_source.size]
+    on_core = sparse.csr_matrix((np.ones(n), (np.arange(n), program.core_of)), shape=(n, cores))
+    to_core = sparse.csr_matrix((np.ones(route_source.size), (route_source, route_core)), shape=(n, cores))
+    to_core_synapses = sparse.csr_matrix((program.route_synapses[: route_source.size].astype(np.float64), (route_source, route_core)), shape=(n, cores))
+    counter = lambda name: trace.counters[name].reshape(frames, cores)  # noqa: E731
+    emitted, sent = spikes @ on_core, (spikes * routes) @ on_core
+    host = counter("packets") - sent  # packets on a core's counter that it did not send came from the host
+    host_sops = counter("sops") - spikes @ to_core_synapses
+    neurons = np.bincount(program.core_of, minlength=cores)
+    active = counter("updates_active")
+    send = (neurons * timing.neuron_update_ns + active * timing.neuron_update_active_ns
+            + emitted * timing.spike_generated_ns + sent * timing.spike_packet_ns)
+    host_send = host.sum(axis=1) * timing.spike_packet_ns
+    tiles = np.unique(np.stack([program.core_row, program.core_col]), axis=1).shape[1]
+    if timing.step_model == "core_pipelines":
+        receive = (spikes @ to_core + host) * timing.message_in_ns + counter("sops") * timing.synaptic_op_ns
+        step_ns = np.maximum(np.maximum(send, receive).max(axis=1), host_send)
+    else:
+        step_ns = np.maximum(send.max(axis=1), host_send)
+        step_ns = np.maximum(step_ns, _fifo_finish(program, timing, spikes, active, emitted, host, host_sops, _input_events(program, inputs, frames)))
+    return timing.cycles(1.0) * (step_ns + timing.barrier_ns(tiles)).reshape(steps, batch)
+
+
+def _fifo_finish(program: Program, timing: Timing, spikes: np.ndarray, active: np.ndarray, emitted: np.ndarray,
+                 host: np.ndarray, host_sops: np.ndarray, input_events: np.ndarray | None) -> np.ndarray:
+    """The time the last received packet of each frame is served (see :func:`step_latency_cycles`), ``[frames]``."""
+    frames, n = spikes.shape
+    cores = program.cores
+    core = program.core_of.astype(np.int64)
+    routes = np.diff(program.route_indptr)[:n]
+    neurons = np.bincount(core, minlength=cores)
+    # silent neurons: each counted active with its core's share of active silent neurons
+    silent_share = np.clip((active - emitted) / np.maximum(neurons - emitted, 1), 0.0, 1.0)
+    fired = spikes > 0
+    update = timing.neuron_update_ns + timing.neuron_update_active_ns * np.where(fired, 1.0, silent_share[:, core])
+    own = update + spikes * (timing.spike_generated_ns + routes * timing.spike_packet_ns)
+    order = np.lexsort((np.arange(n), core))  # each core's neurons in id order, as SANA-FE updates them
+    running = np.cumsum(own[:, order], axis=1)
+    first = np.searchsorted(core[order], np.arange(cores))
+    core_start = np.concatenate([np.zeros((frames, 1)), running], axis=1)[:, first]
+    before = np.empty_like(running)
+    before[:, order] = running - own[:, order] - core_start[:, core[order]]  # work of the core before each neuron
+
+    f, src = np.nonzero(fired)
+    count = routes[src]
+    entry = np.repeat(program.route_indptr[src], count) + (np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count))
+    k = entry - np.repeat(program.route_indptr[src], count)  # the packet's rank among its neuron's packets
+    msg_frame = np.repeat(f, count)
+    msg_src = np.repeat(src, count)
+    leave = (before[msg_frame, msg_src] + update[msg_frame, msg_src] + timing.spike_generated_ns
+             + (k + 1) * timing.spike_packet_ns)
+    dest = program.route_core[entry].astype(np.int64)
+    sender = core[msg_src]
+    hop_ns = (np.abs(program.core_col[dest] - program.core_col[sender]) * timing.hop_east_west_ns
+              + np.abs(program.core_row[dest] - program.core_row[sender]) * timing.hop_north_south_ns)
+    service = timing.message_in_ns + program.route_synapses[entry] * timing.synaptic_op_ns
+
+    if input_events is not None:  # each spiking input in order sends one packet per destination core
+        hf, local = np.nonzero(input_events)
+        source = local + n
+        per_input = np.diff(program.route_indptr)[source] * input_events[hf, local]
+        h_entry = np.repeat(program.route_indptr[source], per_input) + (np.arange(int(per_input.sum())) - np.repeat(np.cumsum(per_input) - per_input, per_input))
+        h_frame = np.repeat(hf, per_input)
+        rank = np.arange(h_frame.size) - np.searchsorted(h_frame, h_frame)
+        h_leave = (rank + 1) * timing.spike_packet_ns
+        h_dest = program.route_core[h_entry].astype(np.int64)
+        h_service = timing.message_in_ns + program.route_synapses[h_entry] * timing.synaptic_op_ns
+    else:  # in order of destination core
+        hf, hd = np.nonzero(host > 0)
+        per_core = host[hf, hd].astype(np.int64)
+        h_frame, h_dest = np.repeat(hf, per_core), np.repeat(hd, per_core)
+        rank = np.arange(h_frame.size) - np.searchsorted(h_frame, h_frame)
+        h_leave = (rank + 1) * timing.spike_packet_ns
+        h_service = timing.message_in_ns + (host_sops[hf, hd] / host[hf, hd]).repeat(per_core) * timing.synaptic_op_ns
+    h_hops = (program.core_col[h_dest] * timing.hop_east_west_ns + program.core_row[h_dest] * timing.hop_north_south_ns)
+
+    frame = np.concatenate([msg_frame, h_frame])
+    leave = np.concatenate([leave, h_leave])
+    dest = np.concatenate([dest, h_dest])
+    service = np.concatenate([service, h_service])
+    if timing.link_buffer_packets:
+        host_slot = program.target.chip.cores_per_tile  # the host sits beside tile (0, 0)'s cores
+        sender = np.concatenate([sender, np.full(h_frame.size, cores)])
+        coords = np.stack([np.r_[program.core_col, 0], np.r_[program.core_row, 0], np.r_[program.core_slot, host_slot]])
+        return _congested_finish(timing, frames, cores, frame, sender, leave, dest, service, coords)
+    arrive = leave + np.concatenate([hop_ns, h_hops])
+    queue = frame * cores + dest
+    pick = np.lexsort((leave, queue))
+    queue, arrive, service = queue[pick], arrive[pick], service[pick]
+    served = np.cumsum(service)
+    starts = np.r_[0, np.nonzero(np.diff(queue))[0] + 1] if queue.size else np.zeros(0, np.int64)
+    segment = np.zeros(queue.size, np.int64)
+    segment[starts[1:]] = 1
+    segment = np.cumsum(segment)
+    served -= np.repeat(np.r_[0.0, served[starts[1:] - 1]] if starts.size else np.zeros(0), np.diff(np.r_[starts, queue.size]))
+    slack = arrive - (served - service)  # a_j - S_{j-1}
+    big = 4.0 * (np.abs(slack).max(initial=0.0) + 1.0)
+    finish = served + np.maximum.accumulate(slack + segment * big) - segment * big
+    last = np.zeros(frames)
+    np.maximum.at(last, queue // cores, finish)
+    return last
+
+
+def _input_events(program: Program, inputs: Mapping[str, np.ndarray] | None, frames: int) -> np.ndarray | None:
+    """Spike input events ``[frames, sources - neurons]`` by source id, or None without inputs."""
+    if inputs is None:
+        return None
+    events = np.zeros((frames, program.sources - program.neurons), np.int64)
+    for port in program.inputs:
+        if port.encoding == "spikes":
+            counts = quantize_input(port, np.asarray(inputs[port.name]), program.target.neuron.max_input_events)
+            start = program.input_offsets[port.name] - program.neurons
+            events[:, start:start + port.size] = counts.reshape(frames, port.size)
+    return events
+
+
+def _route_links(col: int, row: int, slot: int, dcol: int, drow: int) -> list[tuple[int, int, int]]:
+    """The (column, row, link) entries a packet occupies under dimension-order routing, as
+    SANA-FE's scheduler counts them: the sending core's output link, then each tile's link
+    in the direction of travel, ending in the destination tile (links 0-3: east, west,
+    north, south; 4 + slot: a core's own link)."""
+    links, direction = [], 4 + slot
+    step = 1 if dcol > col else -1
+    for x in range(col, dcol, step):
+        links.append((x, row, 4 + slot) if x == col else (x, row, 0 if step > 0 else 1))
+        direction = 0 if step > 0 else 1
+    step = 1 if drow > row else -1
+    for y in range(row, drow, step):
+        links.append((dcol, y, 4 + slot) if (col == dcol and y == row) else (dcol, y, direction))
+        direction = 2 if step > 0 else 3
+    links.append((dcol, drow, 4 + slot) if (col, row) == (dcol, drow) else (dcol, drow, direction))
+    return links
+
+
+def _congested_finish(timing: Timing, frames: int, cores: int, frame: np.ndarray, sender: np.ndarray, leave: np.ndarray,
+                      dest: np.ndarray, service: np.ndarray, coords: np.ndarray) -> np.ndarray:
+    """:func:`_fifo_finish` with SANA-FE's congestion estimate (``timing.link_buffer_packets`` > 0).
+
+    Packets are taken in order of sending. A packet in flight (sent, not yet received) adds
+    ``1 / (hops + 2)`` to every link of its route; a new packet's route holds ``m`` = the sum
+    over its links; with ``mu`` the mean service time of the packets in flight it waits
+    ``(m - (hops + 1) * link_buffer_packets) * mu`` before leaving when that is positive (and
+    so does every later packet of its sender), and spends ``max(route time, m * mu / (hops + 1))``
+    in the network. An event loop in Python: the estimate depends on the order of events.
+    """
+    import heapq
+
+    last = np.zeros(frames)
+    order = np.lexsort((leave, sender, frame))
+    frame, sender, leave, dest, service = frame[order], sender[order], leave[order], dest[order], service[order]
+    bounds = np.searchsorted(frame, np.arange(frames + 1))
+    buffer = timing.link_buffer_packets
+    for f in range(frames):
+        lo, hi = bounds[f], bounds[f + 1]
+        if lo == hi:
+            continue
+        snd, lv, dst, srv = sender[lo:hi], leave[lo:hi], dest[lo:hi], service[lo:hi]
+        starts = np.r_[0, np.nonzero(np.diff(snd))[0] + 1]
+        gap = np.diff(np.r_[0.0, lv])
+        gap[starts] = lv[starts]  # generation delay: the sender's time since its previous packet
+        ends = np.r_[starts[1:], snd.size]
+        ready = [(float(lv[a]), int(a), int(b)) for a, b in zip(starts, ends)]
+        heapq.heapify(ready)
+        density: dict[tuple[int, int, int], float] = {}
+        in_flight: list[tuple[float, int]] = []
+        route: dict[int, tuple[list, float, int]] = {}
+        finished = np.zeros(cores)
+        mean, count, latest = 0.0, 0, 0.0
+        while ready:
+            sent, i, end = heapq.heappop(ready)
+            latest = max(latest, sent)
+            while in_flight and in_flight[0][0] <= sent:  # packets received by now leave the network
+                _, j = heapq.heappop(in_flight)
+                links, share, _ = route.pop(j)
+                for link in links:
+                    density[link] -= share
+                mean = mean + (mean - srv[j]) / (count - 1) if count > 1 else 0.0
+                count -= 1
+            s, d = int(snd[i]), int(dst[i])
+            col, row, slot = coords[:, s]
+            links = _route_links(int(col), int(row), int(slot), int(coords[0, d]), int(coords[1, d]))
+            hops = len(links) - 1
+            m = sum(density.get(link, 0.0) for link in links)
+            if m > (hops + 1) * buffer:
+                sent += (m - (hops + 1) * buffer) * mean
+            route_ns = (abs(int(coords[0, d]) - int(col)) * timing.hop_east_west_ns
+                        + abs(int(coords[1, d]) - int(row)) * timing.hop_north_south_ns)
+            earliest = sent + max(route_ns, m * mean / (hops + 1))
+            received = max(finished[d], earliest)
+            finished[d] = max(finished[d], earliest) + srv[i]
+            latest = max(latest, finished[d])
+            share = 1.0 / (hops + 2)
+            for link in links:
+                density[link] = density.get(link, 0.0) + share
+            mean += (srv[i] - mean) / (count + 1)
+            count += 1
+            route[i] = (links, share, d)
+            heapq.heappush(in_flight, (received, i))
+            if i + 1 < end:
+                heapq.heappush(ready, (sent + float(gap[i + 1]), i + 1, end))
+        last[f] = latest
+    return last
 
 
 def _model_value(program: Program, key: str) -> Any:
@@ -394,7 +653,8 @@ def _model_value(program: Program, key: str) -> Any:
     return values.pop() if len(values) == 1 else None
 
 
-def _totals(program: Program, trace: Trace, target: Target, layers: pd.DataFrame, per_core: dict, frames: int) -> dict[str, Any]:
+def _totals(program: Program, trace: Trace, target: Target, layers: pd.DataFrame, per_core: dict, frames: int,
+            inputs: Mapping[str, np.ndarray] | None) -> dict[str, Any]:
     e, neuron = target.energy, target.neuron
     steps, batch = trace.latency_cycles.shape
     t: dict[str, Any] = {
@@ -423,14 +683,17 @@ def _totals(program: Program, trace: Trace, target: Target, layers: pd.DataFrame
     t["sops_over_macs"] = t["sops"] / t["macs"] if t["macs"] else None
     t["sops_weights_over_macs"] = t["sops_weights"] / t["macs"] if t["macs"] else None
     clock_mhz = program.target.timing.clock_mhz
-    t["run_time_us"] = trace.latency_cycles.sum() / clock_mhz
+    latency = step_latency_cycles(program, trace, inputs)
+    t["run_time_us"] = latency.sum() / clock_mhz
     for stem, figure in _ENERGY_TERMS.items():
         t[f"energy_{stem}_pj"] = t[stem] * getattr(e, figure)
     t["energy_static_pj"] = e.static_power_mw * t["run_time_us"] * 1e3
-    t["energy_pj"] = sum(t[f"energy_{stem}_pj"] for stem in (*_ENERGY_TERMS, "static"))
+    if e.spike_generated_pj > 0:
+        t["energy_spikes_pj"] = t["spikes"] * e.spike_generated_pj
+    t["energy_pj"] = sum(t.get(f"energy_{stem}_pj", 0.0) for stem in (*_ENERGY_TERMS, "static", "spikes"))
     t["energy_per_step_pj"] = t["energy_pj"] / frames
-    t["latency_cycles"] = trace.latency_cycles.mean()
-    t["latency_max_cycles"] = trace.latency_cycles.max()
+    t["latency_cycles"] = latency.mean()
+    t["latency_max_cycles"] = latency.max()
     t["latency_us"] = t["latency_cycles"] / clock_mhz
     t["weight_read_cnn_pj"] = SRAM_READ_PJ * CNN_WEIGHT_BITS / SRAM_READ_BITS
     t["weight_read_snn_pj"] = SRAM_READ_PJ * neuron.weight_bits / SRAM_READ_BITS
