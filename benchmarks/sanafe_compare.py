@@ -126,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{key:<15} ratio min {values.min():.4f} median {np.median(values):.4f} max {values.max():.4f}")
         print(f"spikes identical on {sum(c.spikes_equal for _, c in results)} of {len(results)} networks")
         ours, theirs = results[0][1].wall_s
-        print(f"conv branch, {args.steps} steps: snnmap simulate {ours:.3f} s, SANA-FE sim {theirs:.3f} s ({theirs / ours:.1f}x)")
+        print(f"conv branch, {args.steps} steps: snnmap simulate {ours:.3f} s, SANA-FE sim {theirs:.3f} s ({theirs / ours:.1f}x); "
+              f"snnmap's cost report (latency model included) {results[0][1].report_s:.3f} s")
     return 0
 
 

@@ -591,54 +591,60 @@ def _congested_finish(timing: Timing, frames: int, cores: int, frame: np.ndarray
     frame, sender, leave, dest, service = frame[order], sender[order], leave[order], dest[order], service[order]
     bounds = np.searchsorted(frame, np.arange(frames + 1))
     buffer = timing.link_buffer_packets
+    rows, slots = int(coords[1].max()) + 1, int(coords[2].max()) + 1
+    paths: dict[tuple[int, int], tuple[list[int], int, float, float]] = {}  # (sender, receiver) -> links, hops, route ns, share
+
+    def path(s: int, d: int) -> tuple[list[int], int, float, float]:
+        col, row, slot = (int(v) for v in coords[:, s])
+        dcol, drow = int(coords[0, d]), int(coords[1, d])
+        links = [(x * rows + y) * (4 + slots) + k for x, y, k in _route_links(col, row, slot, dcol, drow)]
+        route_ns = abs(dcol - col) * timing.hop_east_west_ns + abs(drow - row) * timing.hop_north_south_ns
+        return links, len(links) - 1, route_ns, 1.0 / (len(links) + 1)
+
     for f in range(frames):
         lo, hi = bounds[f], bounds[f + 1]
         if lo == hi:
             continue
-        snd, lv, dst, srv = sender[lo:hi], leave[lo:hi], dest[lo:hi], service[lo:hi]
-        starts = np.r_[0, np.nonzero(np.diff(snd))[0] + 1]
-        gap = np.diff(np.r_[0.0, lv])
-        gap[starts] = lv[starts]  # generation delay: the sender's time since its previous packet
-        ends = np.r_[starts[1:], snd.size]
-        ready = [(float(lv[a]), int(a), int(b)) for a, b in zip(starts, ends)]
+        snd, lv, dst, srv = (a[lo:hi].tolist() for a in (sender, leave, dest, service))
+        starts = [0] + [i for i in range(1, len(snd)) if snd[i] != snd[i - 1]]
+        ends = starts[1:] + [len(snd)]
+        ready = [(lv[a], a, b) for a, b in zip(starts, ends)]
         heapq.heapify(ready)
-        density: dict[tuple[int, int, int], float] = {}
+        density = [0.0] * (int(coords[0].max()) + 1) * rows * (4 + slots)
         in_flight: list[tuple[float, int]] = []
-        route: dict[int, tuple[list, float, int]] = {}
-        finished = np.zeros(cores)
+        finished = [0.0] * cores
         mean, count, latest = 0.0, 0, 0.0
         while ready:
             sent, i, end = heapq.heappop(ready)
-            latest = max(latest, sent)
+            if sent > latest:
+                latest = sent
             while in_flight and in_flight[0][0] <= sent:  # packets received by now leave the network
-                _, j = heapq.heappop(in_flight)
-                links, share, _ = route.pop(j)
+                j = heapq.heappop(in_flight)[1]
+                links, _, _, share = paths[snd[j], dst[j]]
                 for link in links:
                     density[link] -= share
                 mean = mean + (mean - srv[j]) / (count - 1) if count > 1 else 0.0
                 count -= 1
-            s, d = int(snd[i]), int(dst[i])
-            col, row, slot = coords[:, s]
-            links = _route_links(int(col), int(row), int(slot), int(coords[0, d]), int(coords[1, d]))
-            hops = len(links) - 1
-            m = sum(density.get(link, 0.0) for link in links)
+            d = dst[i]
+            key = (snd[i], d)
+            if key not in paths:
+                paths[key] = path(*key)
+            links, hops, route_ns, share = paths[key]
+            m = sum(density[link] for link in links)
             if m > (hops + 1) * buffer:
                 sent += (m - (hops + 1) * buffer) * mean
-            route_ns = (abs(int(coords[0, d]) - int(col)) * timing.hop_east_west_ns
-                        + abs(int(coords[1, d]) - int(row)) * timing.hop_north_south_ns)
             earliest = sent + max(route_ns, m * mean / (hops + 1))
             received = max(finished[d], earliest)
-            finished[d] = max(finished[d], earliest) + srv[i]
-            latest = max(latest, finished[d])
-            share = 1.0 / (hops + 2)
+            finished[d] = received + srv[i]
+            if finished[d] > latest:
+                latest = finished[d]
             for link in links:
-                density[link] = density.get(link, 0.0) + share
+                density[link] += share
             mean += (srv[i] - mean) / (count + 1)
             count += 1
-            route[i] = (links, share, d)
             heapq.heappush(in_flight, (received, i))
             if i + 1 < end:
-                heapq.heappush(ready, (sent + float(gap[i + 1]), i + 1, end))
+                heapq.heappush(ready, (sent + (lv[i + 1] - lv[i]), i + 1, end))
         last[f] = latest
     return last
 

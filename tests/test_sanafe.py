@@ -113,12 +113,13 @@ def test_spike_energy_and_pipelined_latency_by_hand(tmp_path):
     assert totals["spikes"] == 4 and totals["packets"] == 4  # the input's packets; the output has no synapses
     e = target.energy
     assert totals["energy_pj"] == pytest.approx(4 * (e.synaptic_op_pj + e.neuron_update_active_pj + 69.3 + 111.0))
-    # per step: the host sends one packet (5.1 ns), it is served (16 + 3.8 ns); the neuron updates and fires (6 + 3.7 + 30 ns)
+    # per step: the host sends one packet (5.1 ns), the core serves it (16 + 3.8 ns); the neuron updates and fires (6 + 3.7 + 30 ns)
     t = target.timing
-    fifo = step_latency_cycles(program, trace)
-    assert np.allclose(fifo, 5.1 / 2 + 16.0 + 3.8 + 600.0) or np.allclose(fifo, max(5.1 / 2 + 19.8, 39.7) + 600.0)
-    pipelines = step_latency_cycles(dataclasses.replace(program, target=dataclasses.replace(target, timing=dataclasses.replace(t, step_model="core_pipelines"))), trace)
-    assert np.allclose(pipelines, max(6.0 + 3.7 + 30.0, 19.8, 5.1) + 600.0)
+    assert np.allclose(step_latency_cycles(program, trace), max(5.1 + 16.0 + 3.8, 6.0 + 3.7 + 30.0) + 600.0)
+    for model, buffer in (("message_fifo", 0), ("core_pipelines", 16)):
+        timing = dataclasses.replace(t, step_model=model, link_buffer_packets=buffer)
+        other = dataclasses.replace(program, target=dataclasses.replace(target, timing=timing))
+        assert np.allclose(step_latency_cycles(other, trace), max(6.0 + 3.7 + 30.0, 19.8, 5.1) + 600.0)
 
 
 def test_missing_sanafe_says_how_to_install(monkeypatch, tmp_path):

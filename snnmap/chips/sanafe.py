@@ -265,7 +265,8 @@ def merge_tables(target_toml: str, tables_toml: str) -> str:
 class Comparison:
     """snnmap against SANA-FE on one program and input: per-term energy (pJ over the run),
     energy and latency per step, their ratios snnmap / SANA-FE, whether every spike agrees,
-    and each simulator's wall time (snnmap's ``simulate``, SANA-FE's ``sim``)."""
+    each simulator's wall time (snnmap's ``simulate``, SANA-FE's ``sim``) and that of snnmap's
+    cost report (its step latency model included)."""
 
     snnmap_pj: dict[str, float]
     sanafe_pj: dict[str, float]
@@ -275,6 +276,7 @@ class Comparison:
     spikes_equal: bool
     spikes: int
     wall_s: tuple[float, float]
+    report_s: float
 
 
 def compare(program: Program, inputs: Mapping[str, np.ndarray]) -> Comparison:
@@ -291,7 +293,9 @@ def compare(program: Program, inputs: Mapping[str, np.ndarray]) -> Comparison:
     start = time.perf_counter()
     trace = simulate(program, inputs)
     wall = time.perf_counter() - start
+    start = time.perf_counter()
     totals = cost_report(program, trace, inputs=inputs).totals
+    report = time.perf_counter() - start
     run = run_sanafe(program, inputs)
     loihi = loihi_architecture_file()["architecture"]["tile"][0]["core"][0]
     spike_out = 1e12 * next(s for s in loihi["soma"] if s["attributes"]["model"] == "leaky_integrate_fire")["attributes"]["energy_spike_out"]
@@ -311,4 +315,4 @@ def compare(program: Program, inputs: Mapping[str, np.ndarray]) -> Comparison:
     ratios["latency"] = latency[0] / latency[1]
     equal = all(np.array_equal(trace.spikes[p.name][:, 0], run.spikes[p.name]) for p in program.populations)
     return Comparison(ours, theirs, ratios, (ours["total"] / steps, theirs["total"] / steps), latency, equal,
-                      run.counts["spikes"], (wall, run.wall_s))
+                      run.counts["spikes"], (wall, run.wall_s), report)
