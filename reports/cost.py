@@ -415,13 +415,15 @@ def step_latency_cycles(program: Program, trace: Trace, inputs: Mapping[str, np.
         service   = message_in_ns + synapses * synaptic_op_ns       (one received packet)
 
     "core_pipelines" (SANA-FE's "simple" model): ``step = max over cores of
-    max(send, sum of service) + barrier``. "message_fifo" (SANA-FE's "detailed" model without
-    its congestion estimate): a neuron's packets leave when the sending pipeline reaches it
+    max(send, sum of service) + barrier``. "message_fifo" (SANA-FE's "detailed" model): a
+    neuron's packets leave when the sending pipeline reaches it
     (the updates before it, then ``spike_packet_ns`` per packet), arrive after their route
     (``hops_ew * hop_east_west_ns + hops_ns * hop_north_south_ns``) and queue first come,
     first served at the receiving core in order of sending; with arrivals a and services s,
     packet i finishes at ``S_i + max over j <= i of (a_j - S_{j-1})``, S the running sum of s.
-    ``step = max(last neuron update of any core, last packet served) + barrier``. The trace
+    ``step = max(last neuron update of any core, last packet served) + barrier``. With
+    ``timing.link_buffer_packets`` > 0 packets also wait for SANA-FE's congestion estimate
+    (:func:`_congested_finish`, an event loop: about 6 us per packet). The trace
     counts active updates per core, not per neuron, so a silent neuron is taken as active
     with its core's share of active silent neurons. The host sends the input packets from
     tile (0, 0), ``spike_packet_ns`` each: in input order when ``inputs`` (the run's inputs

@@ -125,6 +125,8 @@ def _check(program: Program) -> None:
         problems.append("rounding 'floor'; SANA-FE truncates the leaked membrane toward zero")
     if spec.reset != "zero" or spec.max_spikes_per_step != 1:
         problems.append("a subtractive or multi-spike reset; SANA-FE's LIF spikes once and resets to 0")
+    if spec.max_input_events != 1:
+        problems.append("input event counts above 1; SANA-FE's input neurons spike at most once a step")
     if any(p.current_decay is not None for p in program.populations):
         problems.append("a synaptic current; SANA-FE does not round the decayed current as snnmap does")
     if problems:
@@ -132,7 +134,8 @@ def _check(program: Program) -> None:
 
 
 def run_sanafe(program: Program, inputs: Mapping[str, np.ndarray], *, timing_model: str = "detailed") -> SanafeRun:
-    """Run ``program`` on SANA-FE for ``inputs`` ``{name: [T, *shape]}`` or ``[T, 1, *shape]`` (one sample)."""
+    """Run ``program`` on SANA-FE for ``inputs`` ``{name: [T, 1, *shape]}`` (one sample) under
+    SANA-FE's ``timing_model`` ("simple", "detailed" or "cycle")."""
     sanafe = _sanafe()
     import yaml
 
@@ -167,7 +170,7 @@ def run_sanafe(program: Program, inputs: Mapping[str, np.ndarray], *, timing_mod
         lo, hi = pop.offset, pop.offset + pop.size
         threshold = (program.threshold[lo:hi] - half) / SCALE if pop.kind != "readout" else np.full(pop.size, 1e30)
         leak = pop.decay / 2**spec.decay_bits if spec.decay == "multiplicative" else 1.0
-        group = net.create_neuron_group(pop.name, pop.size, soma_hw_name=lif_name(arch_doc), log_spikes=True)
+        group = net.create_neuron_group(pop.name, pop.size, soma_hw_name=_lif_name(arch_doc), log_spikes=True)
         for i, neuron in enumerate(group.neurons):
             neuron.set_attributes(model_attributes={"threshold": float(threshold[i]), "leak_decay": float(leak),
                                                     "reset": 0.0, "reset_mode": "hard", "bias": 0.0})
@@ -176,21 +179,25 @@ def run_sanafe(program: Program, inputs: Mapping[str, np.ndarray], *, timing_mod
     _connect(program, groups)
 
     chip = sanafe.SpikingChip(arch)
-    chip.load(net)
+    try:
+        chip.load(net)
+    except sanafe.HardwareMappingError as exc:
+        raise SnnmapError(f"SANA-FE cannot map the program ({str(exc).splitlines()[0]}); "
+                          "compile onto a target whose cores fit SANA-FE's Loihi cores (1,024 neurons)") from None
     start = time.perf_counter()
-    first = chip.sim(1, spike_trace=True, perf_trace=True)
+    first = chip.sim(1, timing_model=timing_model, spike_trace=True, perf_trace=True)
     if np.any(program.bias):  # biases act from snnmap's step 0 on, i.e. SANA-FE's step 1
         mapped = chip.mapped_neuron_groups
         for pop in program.populations:
             bias = program.bias[pop.offset:pop.offset + pop.size] / SCALE
             for i in np.nonzero(bias)[0]:
                 mapped[pop.name][int(i)].set_attributes(model_attributes={"bias": float(bias[i])})
-    rest = chip.sim(steps, spike_trace=True, perf_trace=True)
+    rest = chip.sim(steps, timing_model=timing_model, spike_trace=True, perf_trace=True)
     wall = time.perf_counter() - start
     return _aligned(program, first, rest, steps, wall)
 
 
-def lif_name(arch_doc: dict) -> str:
+def _lif_name(arch_doc: dict) -> str:
     """Name of the leaky_integrate_fire soma in the generated architecture."""
     return arch_doc["architecture"]["tile"][0]["core"][0]["soma"][0]["name"]
 
