@@ -193,7 +193,8 @@ def test_latency_totals(run):
 
 def test_every_totals_key_is_documented_and_the_json_round_trips(run, tmp_path):
     *_, report = run
-    assert list(report.totals) == list(totals_schema())
+    schema = totals_schema()  # keys documented as present only when the target prices them may be absent
+    assert list(report.totals) == [k for k, (_, meaning) in schema.items() if k in report.totals or "present only" not in meaning]
     for key in ("neurons", "synapses", "cores", "chips", "sops", "sops_nonzero", "sops_per_step", "macs", "macs_per_step",
                 "memory_bits", "energy_pj", "energy_per_step_pj", "latency_cycles", "latency_max_cycles", "latency_us",
                 "frames", "steps", "batch", "alpha", "gain", "target"):
