@@ -421,7 +421,9 @@ def step_latency_cycles(program: Program, trace: Trace, inputs: Mapping[str, np.
     (``hops_ew * hop_east_west_ns + hops_ns * hop_north_south_ns``) and queue first come,
     first served at the receiving core in order of sending; with arrivals a and services s,
     packet i finishes at ``S_i + max over j <= i of (a_j - S_{j-1})``, S the running sum of s.
-    ``step = max(last neuron update of any core, last packet served) + barrier``. With
+    ``step = max(last neuron update of any core, last packet served) + barrier``. Dense-input
+    MACs take ``synaptic_op_ns`` each on the receiving pipeline (in "message_fifo" a lower
+    bound on the step, not queued with the packets). With
     ``timing.link_buffer_packets`` > 0 packets also wait for SANA-FE's congestion estimate
     (:func:`_congested_finish`, an event loop: about 6 us per packet). The trace
     counts active updates per core, not per neuron, so a silent neuron is taken as active
@@ -455,11 +457,12 @@ def step_latency_cycles(program: Program, trace: Trace, inputs: Mapping[str, np.
             + emitted * timing.spike_generated_ns + sent * timing.spike_packet_ns)
     host_send = host.sum(axis=1) * timing.spike_packet_ns
     tiles = np.unique(np.stack([program.core_row, program.core_col]), axis=1).shape[1]
+    macs = counter("macs") * timing.synaptic_op_ns  # dense-input MACs on the receiving pipeline, as the simulator times them
     if timing.step_model == "core_pipelines":
-        receive = (spikes @ to_core + host) * timing.message_in_ns + counter("sops") * timing.synaptic_op_ns
+        receive = (spikes @ to_core + host) * timing.message_in_ns + counter("sops") * timing.synaptic_op_ns + macs
         step_ns = np.maximum(np.maximum(send, receive).max(axis=1), host_send)
     else:
-        step_ns = np.maximum(send.max(axis=1), host_send)
+        step_ns = np.maximum(np.maximum(send, macs).max(axis=1), host_send)
         step_ns = np.maximum(step_ns, _fifo_finish(program, timing, spikes, active, emitted, host, host_sops, _input_events(program, inputs, frames)))
     return timing.cycles(1.0) * (step_ns + timing.barrier_ns(tiles)).reshape(steps, batch)
 
