@@ -100,6 +100,10 @@ def _check_qgraph(q: QGraph) -> None:
     for pop in q.populations.values():
         for threshold, bias in ((pop.threshold.min(), pop.bias.min()), (pop.threshold.max(), pop.bias.max())):
             spec.check_params(NeuronParams(pop.decay, int(threshold), int(bias)))
+        if np.any(pop.threshold % spec.threshold_step) or not spec.bias_representable(pop.bias):
+            raise PassError(f"population {pop.name!r} has a threshold or bias the target's mantissa and exponent formats cannot hold")
+        if pop.current_decay is not None:
+            spec.check_current_decay(pop.current_decay)
 
 
 def _check_partition(part: Partition, target: Target) -> None:

@@ -67,19 +67,27 @@ def _weight_extent(p: Projection, channels: int) -> np.ndarray:
     return np.abs(p.weight).reshape(p.weight.shape[0], -1).max(axis=1)
 
 
-def _decay(spec: NeuronSpec, alpha: float, name: str) -> int:
+def _decay(spec: NeuronSpec, alpha: float, name: str, current: bool = False) -> int:
+    """The decay constant of ``alpha``: the membrane's (at least decay_min) or, with ``current``,
+    the current's (at most current_decay_max); a constant moved to that limit is a warning."""
     match spec.decay:
         case "multiplicative":
-            return spec.decay_numerator(alpha)
+            d = spec.decay_numerator(alpha)
         case "shift":
             if alpha == 1.0:
                 raise QuantizationError(f"LIF {name!r} has alpha 1 but the target's shift decay always leaks; use a target with multiplicative decay")
-            return spec.decay_shift(alpha)
+            d = spec.decay_shift(alpha)
         case "none":
             if alpha != 1.0:
                 warnings.warn(f"LIF {name!r}: alpha {alpha:g} becomes 1 on a target without leak", QuantizationWarning, stacklevel=4)
             return 0
-    raise QuantizationError(f"LIF {name!r}: a linear-leak target cannot represent alpha {alpha:g}; use a target with multiplicative or shift decay")
+        case _:
+            raise QuantizationError(f"LIF {name!r}: a linear-leak target cannot represent alpha {alpha:g}; use a target with multiplicative or shift decay")
+    kept = min(d, spec.current_decay_limit()) if current else max(d, spec.decay_min)
+    if kept != d:
+        warnings.warn(f"LIF {name!r}: alpha {alpha:g} becomes {spec.alpha_of(kept):.6g}, the {'largest current' if current else 'smallest membrane'} "
+                      "decay the target allows", QuantizationWarning, stacklevel=4)
+    return kept
 
 
 def _current_decay(spec: NeuronSpec, pop: Population) -> int | None:
@@ -94,7 +102,7 @@ def _current_decay(spec: NeuronSpec, pop: Population) -> int | None:
         raise QuantizationError(f"{'max pool' if pop.kind == 'pool' else 'LIF'} {pop.name!r} has no synaptic current, but the target's neurons "
                                 "leak every input through a current before it reaches the membrane; train the layer with a synaptic "
                                 "current (a CUBA LIF: snnTorch Synaptic, NIR CubaLIF, alpha_syn > 0)")
-    return _decay(spec, pop.alpha_syn, f"{pop.name} (current)")
+    return _decay(spec, pop.alpha_syn, f"{pop.name} (current)", current=True)
 
 
 def _current_gain(spec: NeuronSpec, pop: Population) -> float:
@@ -162,7 +170,8 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
         exponent = 0
     else:
         ideal = np.floor(np.log2(room[live] * drive[live] / spec.weight_max))
-        exponent = int(np.clip(ideal.min(), 0, spec.state_bits - spec.weight_bits))
+        # the exponent in membrane units: the input shift is its smallest value, the stored shift is the rest
+        exponent = int(np.clip(ideal.min(), spec.input_shift, max(spec.input_shift, spec.state_bits - spec.weight_bits)))
         scale = np.where(live, np.minimum(spec.weight_max * 2.0**exponent / np.where(live, drive, 1), room), room)
     quantized = []
     for p in projections:
@@ -179,13 +188,16 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
         if live.any() and not weight.any():
             raise QuantizationError(_all_zeros(p, pop, spec, ports.get(p.src)))
         source = ports.get(p.src)
-        shift = own - (source.scale_exponent if source is not None and source.encoding == "dense" else 0)
+        shift = own - spec.input_shift - (source.scale_exponent if source is not None and source.encoding == "dense" else 0)
         quantized.append(p.with_weight(weight, shift))
     column = lambda v: np.broadcast_to(_channel_column(v, shape), shape).copy()  # noqa: E731
     strict = 1 if spec.threshold_compare == ">" else 0  # V >= theta  <=>  v > round(M theta) - 1 on integers
-    q_threshold = np.full(channels, spec.threshold_max, np.int64) if readout else np.clip(np.rint(scale * threshold) - strict, 1, spec.threshold_max).astype(np.int64)
+    step = spec.threshold_step  # thresholds are mantissas << threshold_shift
+    mantissa = np.clip(np.rint((scale * threshold - strict) / step), 1, spec.threshold_max // step)
+    q_threshold = np.full(channels, spec.threshold_max, np.int64) if readout else (mantissa * step).astype(np.int64)
     bias_units = pop.bias * pop.gain * _current_gain(spec, pop) * _membrane_bias_gain(spec, pop)
-    q_bias = np.clip(np.rint(np.broadcast_to(bias_units, shape) * np.broadcast_to(_channel_column(scale, shape), shape)), spec.bias_min, spec.bias_max)
+    q_bias = spec.round_bias(np.clip(np.rint(np.broadcast_to(bias_units, shape) * np.broadcast_to(_channel_column(scale, shape), shape)),
+                                     spec.bias_min, spec.bias_max))
     qpop = QPopulation(pop.name, shape, pop.kind, _decay(spec, pop.alpha, pop.name), column(q_threshold), q_bias.astype(np.int64),
                        column(scale), pop.alpha, float(gain.max()), _current_decay(spec, pop), pop.alpha_syn)
     return qpop, quantized
@@ -216,7 +228,7 @@ def _own_exponent(p: Projection, shared: int, units: np.ndarray, channels: int, 
     if reach <= 0:
         return shared
     spare = math.floor(math.log2(spec.weight_max * 2.0**shared / reach))
-    return max(0, shared - max(0, spare))
+    return max(spec.input_shift, shared - max(0, spare))
 
 
 def _all_zeros(p: Projection, pop: Population, spec: NeuronSpec, source: InputPort | None) -> str:
@@ -234,17 +246,20 @@ def _all_zeros(p: Projection, pop: Population, spec: NeuronSpec, source: InputPo
 
 
 def _or_neurons(pop: Population, projections: list[Projection], spec: NeuronSpec) -> tuple[QPopulation, list[Projection]]:
-    """A max pool on binary spikes as OR neurons: unit input per active spike (2 under ">"),
-    threshold 1, and a decay that forgets everything each step."""
+    """A max pool on binary spikes as OR neurons: the smallest threshold, the smallest weight
+    whose one spike (times 2**input_shift) reaches it (under ">": passes it), and the
+    strongest leak. The membrane is 0 after every step (no input, or a spike and its reset),
+    so a leak that keeps a little (decay_min > 0) still forgets everything."""
     if spec.max_spikes_per_step != 1:
         raise QuantizationError(f"max pool {pop.name!r}: OR neurons compute a max only for binary spikes; this target emits up to "
                                 f"{spec.max_spikes_per_step} spikes per step, use SumPool2d or a target with one spike per step")
-    full_leak = {"multiplicative": 0, "shift": 0, "linear": spec.state_max}
+    full_leak = {"multiplicative": spec.decay_min, "shift": 0, "linear": spec.state_max}
     if spec.decay not in full_leak:
         raise QuantizationError(f"max pool {pop.name!r}: OR neurons need a leak that clears the membrane each step; this target has no leak")
-    unit = 2 if spec.threshold_compare == ">" else 1
+    theta = spec.threshold_step
+    unit = max(1, -(-(theta + (spec.threshold_compare == ">")) // 2**spec.input_shift))
     shape = pop.shape
-    qpop = QPopulation(pop.name, shape, "pool", full_leak[spec.decay], np.ones(shape, np.int64), np.zeros(shape, np.int64), np.ones(shape), 0.0, 1.0,
+    qpop = QPopulation(pop.name, shape, "pool", full_leak[spec.decay], np.full(shape, theta, np.int64), np.zeros(shape, np.int64), np.ones(shape), 0.0, 1.0,
                        _current_decay(spec, pop))
     return qpop, [p.with_weight(np.full_like(p.weight, unit), 0) for p in projections]
 
@@ -259,8 +274,8 @@ def _fan_in(p: Projection) -> int:
 def _check_exact_accumulation(name: str, projections: list[Projection], spec: NeuronSpec) -> None:
     """Both implementations accumulate synaptic input in float64 and int64: it must stay exact."""
     bound = sum(_fan_in(p) for p in projections) * max(abs(spec.weight_min), spec.weight_max) * spec.max_spikes_per_step
-    if bound * 2 ** (spec.state_bits - spec.weight_bits) >= 2**53:
-        raise QuantizationError(f"population {name!r}: its input could reach {bound:.3g} x 2^{spec.state_bits - spec.weight_bits}, beyond exact "
+    if bound * 2 ** (spec.state_bits - spec.weight_bits + spec.input_shift) >= 2**53:
+        raise QuantizationError(f"population {name!r}: its input could reach {bound:.3g} x 2^{spec.state_bits - spec.weight_bits + spec.input_shift}, beyond exact "
                                 "float64 accumulation (2^53); use narrower weights or split the layer's fan-in")
 
 

@@ -14,18 +14,23 @@ threshold 1 are folded into the integer weights, bias and threshold by the quant
 
 Quantities (all integers)
 -------------------------
-- v: the membrane, a signed `state_bits` integer in [state_min, state_max]
-  = [-(2**(state_bits-1)), 2**(state_bits-1) - 1].
+- v: the membrane, a signed `state_bits` integer in [state_min, state_max], the range that
+  `membrane_range` names, with h = 2**(state_bits-1): "twos_complement" [-h, h - 1] (the
+  default), "symmetric" [-(h - 1), h - 1], "lower_open" [-(h - 1), h] (the interval (-h, h]).
+  The synaptic current i of step 1b lies in the range that `current_range` names.
 - w: weights, signed `weight_bits` integers in [weight_min, weight_max].
 - s: incoming spike counts, integers in 0..max_spikes_per_step (0 or 1 when that is 1); a
   network input carries 0..max_input_events events per channel per step (more are clipped).
-- bias: a signed `bias_bits` integer; theta: the threshold, 1..threshold_max where
-  threshold_max = 2**(threshold_bits-1) - 1 (a signed register holding a positive value).
+- bias: b = m * 2**x with m a signed `bias_bits` integer and x in 0..bias_exponent_max (a
+  mantissa and an exponent; bias_exponent_max = 0, the default, is a plain integer).
+- theta: the threshold, m * 2**threshold_shift with the mantissa m in 1..2**(threshold_bits-1) - 1
+  (a signed register holding a positive value); threshold_max is the largest theta.
 - The decay constant of a layer, `NeuronParams.decay`, read according to `decay`:
   multiplicative: numerator d in 0..2**D with D = decay_bits (d = floor(alpha*2**D + 1/2),
   see `NeuronSpec.decay_numerator`); shift: shift amount n in 0..min(state_bits, 2**D - 1), a
   D-bit register; linear: leak L in
-  0..state_max; none: ignored.
+  0..state_max; none: ignored. A membrane decay is at least `decay_min` (default 0) and a
+  current decay at most `current_decay_max` (default 2**24: no limit below the form's own).
 - R(x), applied to the exact rational x: floor(x) when rounding = "floor", trunc(x)
   (round toward zero) when rounding = "toward_zero". The two differ only for negative x
   that is not an integer: R(-2.5) is -3 under floor and -2 toward zero.
@@ -33,8 +38,10 @@ Quantities (all integers)
 The update, per neuron, per timestep, in this order
 ---------------------------------------------------
 1. Input. J = sum over incoming projections p of (sum over p's synapses of w*s) * 2**e_p,
-   plus the bias when bias_target = "input", accumulated exactly in int64 with no
-   saturation or wrap, so splitting a neuron's fan-in across cores cannot change J. e_p >= 0 is p's weight exponent: one per
+   accumulated exactly in int64 with no saturation or wrap, so splitting a neuron's fan-in
+   across cores cannot change J; then J = J * 2**input_shift (the synaptic input aligned to
+   the state's high bits; default 0), plus the bias when bias_target = "input" (the bias is
+   not shifted). e_p >= 0 is p's weight exponent: one per
    layer, shared by every projection into it, when weight_exponent = "population"; each
    projection's own when weight_exponent = "projection" (so a weak projection keeps its
    resolution next to a strong one). Real-valued (dense) inputs may also shift right.
@@ -42,7 +49,8 @@ The update, per neuron, per timestep, in this order
    synaptic_current = true; current_required = true means every layer must have one): a
    second state i, a signed state_bits integer that starts at 0 and is never reset. With
    leak(x) the leak of step 2 applied with the layer's current decay constant and bound the
-   clip or wrap of step 3:
+   clip or wrap of step 3, but into the current's range (`current_range`) and by
+   `current_overflow` ("as_membrane", the default: as `overflow` says):
    - current_update = "leak_then_add": i = bound(leak(i) + J)
    - current_update = "add_then_leak": i = leak(bound(i + J))  (the input of this step is
      already leaked once when it reaches the membrane)
@@ -62,10 +70,11 @@ The update, per neuron, per timestep, in this order
    - none:           v' = v
 3. Integrate, with b the bias when bias_target = "membrane" and 0 otherwise, and bound(u)
    = clip(u, state_min, state_max) when overflow = "saturate", or
-   ((u - state_min) mod 2**state_bits) + state_min when overflow = "wrap":
+   ((u - state_min) mod 2**state_bits) + state_min when overflow = "wrap" (which needs a
+   range of 2**state_bits values: "twos_complement" or "lower_open", not "symmetric"):
    - membrane_saturation = "once":     v = bound(v' + J + b)  (exact sum, bounded once)
    - membrane_saturation = "per_term": l = wrap(v' - v) (the leak step, held in a
-     state_bits register: it wraps even under saturate); d = bound(l + J); d = bound(d + b);
+     two's complement state_bits register: it wraps even under saturate); d = bound(l + J); d = bound(d + b);
      v = bound(v + d)
 4. Fire. With c(x) meaning x >= theta (threshold_compare ">=") or x > theta (">"), the
    neuron emits k spikes, k the largest integer in 0..M with M = max_spikes_per_step, or
@@ -91,6 +100,42 @@ Per-layer constants: decay applies to a whole layer. When per_channel_weight_sca
 target also allows theta and bias per output channel, so each channel can carry its own weight
 scale; otherwise one scale per layer.
 
+Loihi as Lava defines it
+------------------------
+The options `membrane_range`, `current_overflow`, `current_range`, `input_shift`,
+`threshold_shift`, `bias_exponent_max`, `decay_min` and `current_decay_max` (defaults: the
+meaning every target had before them) exist for Intel Loihi 1 as Lava's bit-accurate LIF
+model defines it (lava-nc 0.10.0, lava/proc/lif/models.py, class AbstractPyLifModelFixed and
+PyLifModelBitAcc; lava/proc/dense/models.py, AbstractPyDenseModelBitAcc):
+- u' = sign(x)*(|x| >> 12), x = u*(4096 - (du + 1)) (ds_offset = 1, models.py:94,145-153):
+  toward-zero multiplicative decay with d = 4095 - du in 0..4095, so current_decay_max = 4095.
+- a_in << 6 joins u (act_shift = 6, models.py:108,155-157): input_shift = 6; the bias is
+  added to v unshifted (models.py:185): bias_target = "membrane".
+- u wraps once: above 2**23 it loses 2**24, at or below -2**23 it gains 2**24
+  (models.py:158-171): current_overflow = "wrap" with current_range = "lower_open", the range
+  (-2**23, 2**23]. This is the modular wrap above wherever |leak(u) + J| < 3 * 2**23 (always
+  when |J| < 2**18; beyond, Lava's single subtraction and its int32 shift leave the 24-bit
+  range, which no 24-bit register holds).
+- v' = sign(y)*(|y| >> 12), y = v*(4096 - dv) (dm_offset = 0, models.py:95,174-184):
+  d = 4096 - dv in 1..4096, so decay_min = 1 (a membrane cannot forget everything in a step).
+- v = clip(v' + u + bias, -(2**23 - 1), 2**23 - 1) (models.py:176-186): overflow =
+  "saturate" with membrane_range = "symmetric".
+- bias = bias_mant << bias_exp, bias_mant 13-bit signed, bias_exp 0..7 (models.py:84-85,
+  110-122, 254-256): bias_bits = 13, bias_exponent_max = 7.
+- spike when v > vth << 6, vth 17-bit unsigned (models.py:262,268-278): threshold_compare
+  ">", threshold_shift = 6, threshold_bits = 18 (mantissa 1..131071; vth = 0 is not used).
+- v = 0 after a spike, u is not reset (models.py:188-192); no refractory period
+  (PyLifModelBitAcc's docstring lists it as missing, models.py:245-247).
+- a_out is the weighted sum of the previous step's spikes (Dense sends a_buff before it
+  accumulates, dense/models.py:93-107): synaptic_delay = 1. Lava also delays the network
+  input by a step; snnmap delivers inputs in their own step, so snnmap's step t is Lava's
+  step t + 1 on the same inputs (Lava's step 0 sees no input).
+- Dense's a_out = (sum of w*s) << weight_exp per connection process, weights clipped and
+  truncated by sign mode (dense/models.py:83-107; lava/utils/weightutils.py:204-295): with
+  sign_mode MIXED and num_weight_bits 8 a weight is an even integer in -256..254, i.e. 2*w
+  with w a signed 8-bit integer, so snnmap's w * 2**e_p is Lava's weight 2*w at weight_exp
+  e_p - 1 (weight_exponent = "projection", one per Dense).
+
 The generic-core choice
 -----------------------
 rounding toward zero, saturate, threshold compare >=, reset to zero, 1 spike per step,
@@ -106,6 +151,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+
 from snnmap.errors import SnnmapError
 from snnmap.hw_models._fields import FieldError, bounded, check_fields, toml_repr
 
@@ -119,6 +166,8 @@ CurrentUpdate = Literal["leak_then_add", "add_then_leak"]
 BiasTarget = Literal["input", "membrane"]
 MembraneSaturation = Literal["once", "per_term"]
 Accumulation = Literal["exact", "saturate_per_event"]
+StateRange = Literal["twos_complement", "symmetric", "lower_open"]
+CurrentOverflow = Literal["as_membrane", "saturate", "wrap"]
 
 
 @dataclass(frozen=True)
@@ -157,17 +206,35 @@ class NeuronSpec:
     accumulation: Accumulation = "exact"
     output_max_spikes_per_step: int = bounded(0, 65535, default=0)
     max_input_events: int = bounded(1, 65535, default=1)
+    # optional, for Loihi as Lava models it (see "Loihi as Lava defines it"); the defaults keep older targets' meaning:
+    membrane_range: StateRange = "twos_complement"
+    current_overflow: CurrentOverflow = "as_membrane"
+    current_range: StateRange = "twos_complement"
+    input_shift: int = bounded(0, 16, default=0)
+    threshold_shift: int = bounded(0, 16, default=0)
+    bias_exponent_max: int = bounded(0, 16, default=0)
+    decay_min: int = bounded(0, 1 << 24, default=0)
+    current_decay_max: int = bounded(0, 1 << 24, default=1 << 24)
 
     def __post_init__(self) -> None:
         check_fields(self)
-        for name in ("weight_bits", "threshold_bits", "bias_bits"):
-            if getattr(self, name) > self.state_bits:
+        for name, shift in (("weight_bits", 0), ("threshold_bits", self.threshold_shift), ("bias_bits", self.bias_exponent_max)):
+            if getattr(self, name) + shift > self.state_bits:
+                plus = f" + {shift}" if shift else ""
                 raise FieldError(
                     "NeuronSpec",
                     name,
-                    f"= {getattr(self, name)} is wider than state_bits = {self.state_bits}; "
-                    f"use at most {self.state_bits} or widen state_bits",
+                    f"= {getattr(self, name)}{plus} is wider than state_bits = {self.state_bits}; "
+                    f"use at most {self.state_bits - shift} or widen state_bits",
                 )
+        for name, overflow, range_name in (("overflow", self.overflow, "membrane_range"), ("current_overflow", self.current_mode, "current_range")):
+            if overflow == "wrap" and getattr(self, range_name) == "symmetric":
+                raise FieldError("NeuronSpec", range_name, f'= "symmetric" has 2**state_bits - 1 values, which {name} = "wrap" cannot wrap into; '
+                                 'use "twos_complement" or "lower_open", or saturate')
+        if self.decay_min > self.decay_max():
+            raise FieldError("NeuronSpec", "decay_min", f"= {self.decay_min} is above the largest {self.decay} decay, {self.decay_max()}; use at most {self.decay_max()}")
+        if self.input_shift and self.accumulation != "exact":
+            raise FieldError("NeuronSpec", "input_shift", f'= {self.input_shift} shifts the summed input, which accumulation = "saturate_per_event" never forms; use 0 or accumulation = "exact"')
         for name in ("max_spikes_per_step", "output_max_spikes_per_step"):
             if getattr(self, name) > 1 and self.reset != "subtract":
                 raise FieldError("NeuronSpec", name, f'= {getattr(self, name)} needs reset = "subtract"; set reset = "subtract" or {name} = 1')
@@ -181,11 +248,28 @@ class NeuronSpec:
 
     @property
     def state_min(self) -> int:
-        return -(1 << (self.state_bits - 1))
+        """Lowest membrane value (``membrane_range``)."""
+        return _range(self.state_bits, self.membrane_range)[0]
 
     @property
     def state_max(self) -> int:
-        return (1 << (self.state_bits - 1)) - 1
+        """Highest membrane value (``membrane_range``)."""
+        return _range(self.state_bits, self.membrane_range)[1]
+
+    @property
+    def current_min(self) -> int:
+        """Lowest synaptic current value (``current_range``)."""
+        return _range(self.state_bits, self.current_range)[0]
+
+    @property
+    def current_max(self) -> int:
+        """Highest synaptic current value (``current_range``)."""
+        return _range(self.state_bits, self.current_range)[1]
+
+    @property
+    def current_mode(self) -> Overflow:
+        """The current's overflow: ``current_overflow``, or ``overflow`` under "as_membrane"."""
+        return self.overflow if self.current_overflow == "as_membrane" else self.current_overflow
 
     @property
     def weight_min(self) -> int:
@@ -197,16 +281,44 @@ class NeuronSpec:
 
     @property
     def bias_min(self) -> int:
-        return -(1 << (self.bias_bits - 1))
+        """Most negative bias: the lowest mantissa at the largest exponent."""
+        return -(1 << (self.bias_bits - 1)) << self.bias_exponent_max
 
     @property
     def bias_max(self) -> int:
-        return (1 << (self.bias_bits - 1)) - 1
+        """Largest bias: the highest mantissa at the largest exponent."""
+        return ((1 << (self.bias_bits - 1)) - 1) << self.bias_exponent_max
+
+    @property
+    def threshold_step(self) -> int:
+        """2**threshold_shift: thresholds are multiples of it, and it is the smallest."""
+        return 1 << self.threshold_shift
 
     @property
     def threshold_max(self) -> int:
-        """Largest threshold; the smallest is 1."""
-        return (1 << (self.threshold_bits - 1)) - 1
+        """Largest threshold: the highest mantissa, shifted by threshold_shift."""
+        return ((1 << (self.threshold_bits - 1)) - 1) << self.threshold_shift
+
+    def current_decay_limit(self) -> int:
+        """Largest valid current decay constant: :meth:`decay_max`, capped by current_decay_max."""
+        return min(self.decay_max(), self.current_decay_max)
+
+    def round_bias(self, bias: np.ndarray) -> np.ndarray:
+        """The representable bias m * 2**x nearest to each value of ``bias`` (a float array): x the
+        smallest exponent in 0..bias_exponent_max at which the rounded mantissa fits bias_bits
+        (values beyond the largest exponent are clipped)."""
+        lo, hi = -(1 << (self.bias_bits - 1)), (1 << (self.bias_bits - 1)) - 1
+        bias = np.asarray(bias, np.float64)
+        out = np.clip(np.rint(bias / 2.0**self.bias_exponent_max), lo, hi) * 2.0**self.bias_exponent_max
+        for x in range(self.bias_exponent_max - 1, -1, -1):  # a smaller exponent wherever its mantissa still fits
+            mantissa = np.rint(bias / 2.0**x)
+            out = np.where((mantissa >= lo) & (mantissa <= hi), mantissa * 2.0**x, out)
+        return out
+
+    def bias_representable(self, bias: np.ndarray | list[int]) -> bool:
+        """Whether every value of the integer array ``bias`` is some m * 2**x of the spec."""
+        bias = np.asarray(bias, np.int64)
+        return bool(np.array_equal(self.round_bias(bias.astype(np.float64)), bias))
 
     @property
     def decay_one(self) -> int:
@@ -262,8 +374,8 @@ class NeuronSpec:
     def check_params(self, params: NeuronParams) -> None:
         """Raise SnnmapError unless `params` are representable under this spec."""
         checks = (
-            ("decay", params.decay, 0, self.decay_max()),
-            ("threshold", params.threshold, 1, self.threshold_max),
+            ("decay", params.decay, self.decay_min, self.decay_max()),
+            ("threshold", params.threshold, self.threshold_step, self.threshold_max),
             ("bias", params.bias, self.bias_min, self.bias_max),
         )
         for name, value, lo, hi in checks:
@@ -272,6 +384,23 @@ class NeuronSpec:
                     f"NeuronParams.{name} = {value!r} is out of range for this target; "
                     f"use an integer in {lo}..{hi}"
                 )
+        if params.threshold % self.threshold_step:
+            raise SnnmapError(f"NeuronParams.threshold = {params.threshold} is not a multiple of 2**{self.threshold_shift}; "
+                              f"use a mantissa shifted left by threshold_shift = {self.threshold_shift}")
+        if not self.bias_representable([params.bias]):
+            raise SnnmapError(f"NeuronParams.bias = {params.bias} is no {self.bias_bits}-bit mantissa times 2**0..{self.bias_exponent_max}; "
+                              "round it with NeuronSpec.round_bias")
+
+    def check_current_decay(self, decay: int) -> None:
+        """Raise SnnmapError unless ``decay`` is a valid current decay constant under this spec."""
+        if type(decay) is not int or not 0 <= decay <= self.current_decay_limit():
+            raise SnnmapError(f"current decay = {decay!r} is out of range for this target; use an integer in 0..{self.current_decay_limit()}")
+
+
+def _range(bits: int, kind: str) -> tuple[int, int]:
+    """[lo, hi] of a ``bits``-wide signed state under a StateRange."""
+    half = 1 << (bits - 1)
+    return {"twos_complement": (-half, half - 1), "symmetric": (1 - half, half - 1), "lower_open": (1 - half, half)}[kind]
 
 
 def _check_alpha(alpha: float, *, upper_open: bool) -> None:

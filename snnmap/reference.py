@@ -171,24 +171,40 @@ def integer_leak(spec: NeuronSpec, decay: int, x: torch.Tensor) -> torch.Tensor:
     return x
 
 
-def _integer_wrap(spec: NeuronSpec, u: torch.Tensor) -> torch.Tensor:
-    return torch.remainder(u - spec.state_min, 2**spec.state_bits) + spec.state_min
+def _integer_wrap(spec: NeuronSpec, u: torch.Tensor, lo: int | None = None) -> torch.Tensor:
+    """u modulo 2**state_bits into [lo, lo + 2**state_bits); by default two's complement (the per-term leak register)."""
+    lo = -(2 ** (spec.state_bits - 1)) if lo is None else lo
+    return torch.remainder(u - lo, 2**spec.state_bits) + lo
+
+
+def _bounded(u: torch.Tensor, spec: NeuronSpec, mode: str, lo: int, hi: int) -> tuple[torch.Tensor, torch.Tensor]:
+    outside = (u > hi) | (u < lo)
+    if mode == "saturate":
+        return torch.clamp(u, lo, hi), outside
+    return _integer_wrap(spec, u, lo), outside
 
 
 def integer_bound(spec: NeuronSpec, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Step 3's saturation or wrap; also returns where ``u`` left the state range."""
-    outside = (u > spec.state_max) | (u < spec.state_min)
-    if spec.overflow == "saturate":
-        return torch.clamp(u, spec.state_min, spec.state_max), outside
-    return _integer_wrap(spec, u), outside
+    """Step 3's saturation or wrap into the membrane range; also returns where ``u`` left it."""
+    return _bounded(u, spec, spec.overflow, spec.state_min, spec.state_max)
+
+
+def integer_bound_current(spec: NeuronSpec, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Step 1b's saturation or wrap into the current's range; also returns where ``u`` left it."""
+    return _bounded(u, spec, spec.current_mode, spec.current_min, spec.current_max)
+
+
+def integer_drive(spec: NeuronSpec, synaptic: torch.Tensor, input_bias: torch.Tensor | int = 0) -> torch.Tensor:
+    """Step 1's J on int64 tensors: the synaptic sum times 2**input_shift, plus the input bias."""
+    return synaptic * 2**spec.input_shift + input_bias
 
 
 def integer_current(spec: NeuronSpec, current_decay: int, i: torch.Tensor, current: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Step 1b, the CUBA synaptic current, ``bound(leak(i) + J)`` or ``leak(bound(i + J))``, and where it left the range."""
     if spec.current_update == "add_then_leak":
-        added, outside = integer_bound(spec, i + current)
+        added, outside = integer_bound_current(spec, i + current)
         return integer_leak(spec, current_decay, added), outside
-    return integer_bound(spec, integer_leak(spec, current_decay, i) + current)
+    return integer_bound_current(spec, integer_leak(spec, current_decay, i) + current)
 
 
 def integer_membrane(spec: NeuronSpec, decay: int, v: torch.Tensor, current: torch.Tensor, bias: torch.Tensor | int = 0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -253,7 +269,7 @@ def run_reference(network: QGraph, inputs: Mapping[str, np.ndarray]) -> IntegerR
         saturated[name] = 0
 
         def update(drive):
-            drive = drive + input_bias
+            drive = integer_drive(spec, drive, input_bias)
             v = membrane.get(name, torch.zeros_like(drive))
             if pop.current_decay is not None and not per_event:  # per-event currents are built by _evaluate_per_event
                 drive, clipped = integer_current(spec, pop.current_decay, currents.get(name, torch.zeros_like(drive)), drive)
@@ -318,7 +334,7 @@ def _evaluate_per_event(network: QGraph, values: dict[str, torch.Tensor], neuron
                     continue
                 count = values[src][step].reshape(batch, -1)[:, j].to(torch.int64)
                 if count.any():
-                    x, outside = integer_bound(spec, x + count[:, None] * weight[None, :])
+                    x, outside = integer_bound_current(spec, x + count[:, None] * weight[None, :])
                     saturated[name] += int(outside.sum())
             currents[name] = integer_leak(spec, pop.current_decay, x) if spec.current_update == "add_then_leak" else x
             values[name][t] = updates[name](currents[name].reshape(batch, *pop.shape))

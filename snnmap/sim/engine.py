@@ -30,7 +30,7 @@ import numpy as np
 
 from snnmap.compilers.program import Program
 from snnmap.encoding import check_inputs, quantize_input
-from snnmap.sim.neuron import bound, current_finish, current_start, current_step, membrane_step, neuron_step
+from snnmap.sim.neuron import bound_current, current_finish, current_start, current_step, drive, membrane_step, neuron_step
 
 COUNTERS = ("sops", "sops_nonzero", "updates_active", "updates_inactive", "packets", "hops_ew", "hops_ns", "macs", "cycles")
 
@@ -162,7 +162,7 @@ class _Machine:
             acc_view[:, lo:hi] = 0  # a population's spikes onto itself (recurrent) now accumulate for the next step
             bias = p.bias[lo:hi]
             input_bias, membrane_bias = (bias, 0) if spec.bias_target == "input" else (0, bias)
-            current = synaptic + dense_current[:, lo:hi] + input_bias
+            current = drive(spec, synaptic + dense_current[:, lo:hi], input_bias)
             if self.per_event:
                 current = state[pop.name, "current"] = self._replay_events(pop, state[pop.name, "current"])
             elif pop.current_decay is not None:
@@ -217,7 +217,7 @@ class _Machine:
                 delta = np.zeros(pop.size, np.int64)
                 np.add.at(delta, targets[mine] - lo, np.rint(self.weight[row][mine]).astype(np.int64) * int(c))
                 touched = np.unique(targets[mine] - lo)
-                x[sample, touched] = bound(spec, x[sample, touched] + delta[touched])
+                x[sample, touched] = bound_current(spec, x[sample, touched] + delta[touched])
         return current_finish(spec, pop.current_decay, x)
 
 

@@ -29,15 +29,33 @@ def _leak(spec: NeuronSpec, decay: int, x: np.ndarray) -> np.ndarray:
     return x
 
 
+def _wrap_into(spec: NeuronSpec, lo: int, u: np.ndarray) -> np.ndarray:
+    """u modulo 2**state_bits into [lo, lo + 2**state_bits)."""
+    return ((u - lo) & ((1 << spec.state_bits) - 1)) + lo
+
+
 def _wrap(spec: NeuronSpec, u: np.ndarray) -> np.ndarray:
-    return ((u - spec.state_min) & ((1 << spec.state_bits) - 1)) + spec.state_min
+    """The two's complement register of the per-term leak step."""
+    return _wrap_into(spec, -(1 << (spec.state_bits - 1)), u)
 
 
 def bound(spec: NeuronSpec, u: np.ndarray) -> np.ndarray:
-    """Step 3's saturation or wrap into the state range."""
+    """Step 3's saturation or wrap into the membrane's range."""
     if spec.overflow == "saturate":
         return np.clip(u, spec.state_min, spec.state_max)
-    return _wrap(spec, u)
+    return _wrap_into(spec, spec.state_min, u)
+
+
+def bound_current(spec: NeuronSpec, u: np.ndarray) -> np.ndarray:
+    """Step 1b's saturation or wrap into the current's range."""
+    if spec.current_mode == "saturate":
+        return np.clip(u, spec.current_min, spec.current_max)
+    return _wrap_into(spec, spec.current_min, u)
+
+
+def drive(spec: NeuronSpec, synaptic: np.ndarray, input_bias: np.ndarray | int = 0) -> np.ndarray:
+    """Step 1's J: the exact synaptic sum shifted left by input_shift, plus an input bias (unshifted)."""
+    return (synaptic << spec.input_shift) + input_bias
 
 
 def current_start(spec: NeuronSpec, current_decay: int, i: np.ndarray) -> np.ndarray:
@@ -52,7 +70,7 @@ def current_finish(spec: NeuronSpec, current_decay: int, x: np.ndarray) -> np.nd
 
 def current_step(spec: NeuronSpec, current_decay: int, i: np.ndarray, current: np.ndarray) -> np.ndarray:
     """Step 1b with exact accumulation: ``bound(leak(i) + J)`` or ``leak(bound(i + J))``; int64 arrays."""
-    return current_finish(spec, current_decay, bound(spec, current_start(spec, current_decay, i) + current))
+    return current_finish(spec, current_decay, bound_current(spec, current_start(spec, current_decay, i) + current))
 
 
 def membrane_step(spec: NeuronSpec, decay: int, v: np.ndarray, current: np.ndarray, bias: np.ndarray | int = 0) -> np.ndarray:
