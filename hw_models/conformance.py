@@ -44,11 +44,31 @@ BASE = NeuronSpec(
 )
 """The neuron of the built-in generic-core target."""
 
+LOIHI = dataclasses.replace(
+    BASE,
+    threshold_bits=18,
+    bias_bits=13,
+    threshold_compare=">",
+    synaptic_delay=1,
+    current_required=True,
+    bias_target="membrane",
+    membrane_range="symmetric",
+    current_overflow="wrap",
+    current_range="lower_open",
+    input_shift=6,
+    threshold_shift=6,
+    bias_exponent_max=7,
+    decay_min=1,
+    current_decay_max=4095,
+)
+"""The neuron of the built-in loihi target: Lava's PyLifModelBitAcc (see `neuron`'s docstring)."""
+
 Step = Callable[[NeuronSpec, NeuronParams, np.ndarray, np.ndarray], tuple[Any, Any]]
 """step(spec, params, v, J) -> (v_new, spikes) on int64 arrays with one entry per neuron.
 
-J is the synaptic input sum(w*s) of the step, without bias; the step adds params.bias where
-the spec's bias_target puts it (into J, or onto the membrane in step 3).
+J is the synaptic input sum(w*s) of the step, before the input shift and without bias; the
+step shifts it by input_shift and adds params.bias where the spec's bias_target puts it (into
+J, or onto the membrane in step 3).
 spikes are the spike counts k of the step (bools are accepted where k <= 1).
 """
 
@@ -242,6 +262,19 @@ _VECTORS = (
          _XYLO16, (0, 32767, 0), [-32768, 100],
          [[0, 5]],
          [[0, 5]]),
+    _vec("saturate_symmetric", "membrane_range symmetric: an 8-bit membrane saturates at 127 and -127, not -128",
+         {**_SMALL, "threshold_compare": ">", "membrane_range": "symmetric"}, (4096, 127, 0), [100, -100],
+         [[50, -50]],
+         [[127, -127]]),
+    _vec("input_shift_threshold_shift", "input_shift 2: J = 3 adds 12; threshold 2 << 2 = 8 (a multiple of 4): 12 fires, 4 + 4 = 8 does not under >",
+         {"input_shift": 2, "threshold_shift": 2, "threshold_bits": 8, "threshold_compare": ">"}, (4096, 8, 0), [0, 4],
+         [[3, 1]],
+         [[0, 8]],
+         [[1, 0]]),
+    _vec("bias_mantissa_exponent", "bias -3 << 7 = -384 is added unshifted by input_shift 6; J = 1 adds 64",
+         {"input_shift": 6, "bias_bits": 13, "bias_exponent_max": 7}, (4096, 1000, -384), [0],
+         [[0], [1]],
+         [[-384], [-704]]),
 )
 
 
@@ -285,6 +318,10 @@ _CURRENT_VECTORS = (
              {**_XYLO16, "current_update": "add_then_leak"}, 2, [0], [[62], [62]], [[47], [82]]),
     _current("add_then_leak_saturates_first", "32000 + 1000 saturates to 32767 before the leak: 32767 - 16383 = 16384",
              {**_XYLO16, "current_update": "add_then_leak"}, 1, [32000], [[1000]], [[16384]]),
+    _current("current_wraps_lower_open", "8-bit current wrapping into (-128, 128] while the membrane saturates: 128 stays, -128 -> 128, 129 -> -127",
+             {**_SMALL, "current_overflow": "wrap", "current_range": "lower_open"}, 4096, [120, -120, 120], [[8, -8, 9]], [[128, 128, -127]]),
+    _current("current_saturates_apart", "current_overflow saturate under a wrapping membrane: 120 + 10 stays 127",
+             {**_SMALL, "overflow": "wrap", "current_overflow": "saturate"}, 4096, [120], [[10]], [[127]]),
 )
 
 
@@ -299,6 +336,92 @@ def check_current_conformance(step: CurrentStep, vectors: Sequence[CurrentVector
                 failures.append(f"{vec.name} step {t} ({vec.description}): i {i.tolist()}, J {list(inputs)}: current {got.tolist()}, expected {list(want)}")
                 break
             i = np.array(want, dtype=np.int64)
+    return failures
+
+
+CompartmentStep = Callable[[NeuronSpec, NeuronParams, int, np.ndarray, np.ndarray, np.ndarray], tuple[Any, Any, Any]]
+"""step(spec, params, current_decay, i, v, J) -> (i_new, v_new, spikes): steps 1 to 5 of a CUBA
+layer on int64 arrays, J the synaptic sum of the step before the input shift and without bias."""
+
+
+@dataclass(frozen=True)
+class CompartmentVector:
+    """A hand-derived case of the whole update with a current (Loihi's compartment: u is i):
+    after step t the current is expected_i[t], the membrane expected_v[t], the spikes expected_spikes[t]."""
+
+    name: str
+    description: str
+    spec: NeuronSpec
+    params: NeuronParams
+    current_decay: int
+    i0: tuple[int, ...]
+    v0: tuple[int, ...]
+    inputs: tuple[tuple[int, ...], ...]
+    expected_i: tuple[tuple[int, ...], ...]
+    expected_v: tuple[tuple[int, ...], ...]
+    expected_spikes: tuple[tuple[int, ...], ...]
+
+
+def _lava(name: str, description: str, du: int, dv: int, vth: int, bias: tuple[int, int], u0: Sequence[int], v0: Sequence[int],
+          inputs: _Rows, expected_u: _Rows, expected_v: _Rows, expected_spikes: _Rows | None = None) -> CompartmentVector:
+    """A LOIHI vector in Lava's own parameters: du, dv (12-bit), vth (17-bit), bias (bias_mant, bias_exp).
+
+    Lava's u factor is 4096 - (du + 1) and its v factor 4096 - dv (lava/proc/lif/models.py:145-184),
+    its threshold vth << 6 (models.py:273) and its bias bias_mant << bias_exp (models.py:117-121)."""
+    spikes = expected_spikes if expected_spikes is not None else [[0] * len(u0)] * len(inputs)
+    params = NeuronParams(decay=4096 - dv, threshold=vth << 6, bias=bias[0] << bias[1])
+    return CompartmentVector(name, description, LOIHI, params, 4095 - du, tuple(u0), tuple(v0), _rows(inputs), _rows(expected_u),
+                             _rows(expected_v), _rows(spikes))
+
+
+_COMPARTMENT_VECTORS = (
+    _lava("loihi_impulse", "du 2047 (u halves), dv 1024 (v keeps 3/4): a_in 10 -> u 640 -> 320 -> 160; v 640 -> 480 + 320 -> 600 + 160",
+          2047, 1024, 100, (0, 0), [0, 0], [0, 0], [[10, -10], [0, 0], [0, 0]],
+          [[640, -640], [320, -320], [160, -160]], [[640, -640], [800, -800], [760, -760]]),
+    _lava("loihi_toward_zero", "sign(x)*(|x| >> 12): u -3 * 2048 -> -1 (floor would give -2); v -5 * 2048 -> -2, then + u",
+          2047, 2048, 100, (0, 0), [-3, 3], [-5, 5], [[0, 0]],
+          [[-1, 1]], [[-3, 3]]),
+    _lava("loihi_threshold_gt", "vth 1 is 64: v = 64 does not fire (v > 64 is false), 128 fires and resets v but not u; du 4095 forgets u",
+          4095, 0, 1, (0, 0), [0, 0], [0, 0], [[1, 2], [0, 0]],
+          [[64, 128], [0, 0]], [[64, 0], [64, 0]], [[0, 1], [0, 0]]),
+    _lava("loihi_u_not_reset", "du 0 keeps 4095/4096 of u: 4096 -> 4095 -> 4094 (16769025 >> 12); dv 4095 keeps 1/4096 of v; both steps fire",
+          0, 4095, 10, (0, 0), [4096], [0], [[0], [0]],
+          [[4095], [4094]], [[0], [0]], [[1], [1]]),
+    _lava("loihi_bias", "bias_mant -3 << bias_exp 7 = -384 joins v unshifted each step; a_in 1 adds 64",
+          4095, 0, 1000, (-3, 7), [0], [0], [[0], [0], [0], [1]],
+          [[0], [0], [0], [64]], [[-384], [-768], [-1152], [-1472]]),
+    _lava("loihi_v_clip", "v clips to +-(2**23 - 1): 8388000 + 6400 -> 8388607 fires (> vth 131071 << 6 = 8388544); -8394400 -> -8388607",
+          4095, 0, 131071, (0, 0), [0, 0], [8388000, -8388000], [[100, -100], [0, 0]],
+          [[6400, -6400], [0, 0]], [[0, -8388607], [0, -8388607]], [[1, 0], [0, 0]]),
+    _lava("loihi_u_wrap_edges", "u wraps into (-2**23, 2**23]: a_in << 6 = 2**23 stays, 2**23 + 64 -> -8388544, -2**23 -> 2**23, -2**23 - 64 -> 8388544",
+          4095, 0, 131071, (0, 0), [0, 0, 0, 0], [0, 0, 0, 0], [[131072, 131073, -131072, -131073]],
+          [[8388608, -8388544, 8388608, 8388544]], [[0, -8388544, 0, 8388544]], [[1, 0, 1, 0]]),
+    _lava("loihi_u_wrap_after_decay", "du 0: 8388000 decays to 8385952, + 100 << 6 = 8392352 wraps to -8384864 (and the mirror image)",
+          0, 0, 131071, (0, 0), [8388000, -8388000], [0, 0], [[100, -100]],
+          [[-8384864, 8384864]], [[-8384864, 8384864]]),
+    _lava("loihi_decay_min", "dv 4095 keeps 1/4096 of v: 8388607 -> 2047 -> 0 (v never loses everything in one step)",
+          4095, 4095, 131071, (0, 0), [0, 0], [8388607, -8388607], [[0, 0], [0, 0]],
+          [[0, 0], [0, 0]], [[2047, -2047], [0, 0]]),
+)
+
+
+def load_compartment_vectors() -> list[CompartmentVector]:
+    """The vectors of the whole update with a current, in a fixed order."""
+    return list(_COMPARTMENT_VECTORS)
+
+
+def check_compartment_conformance(step: CompartmentStep, vectors: Sequence[CompartmentVector] | None = None) -> list[str]:
+    """Run a whole-update implementation through the compartment vectors; one description per failing vector."""
+    failures: list[str] = []
+    for vec in load_compartment_vectors() if vectors is None else vectors:
+        i, v = np.array(vec.i0, dtype=np.int64), np.array(vec.v0, dtype=np.int64)
+        for t, (inputs, want_i, want_v, want_s) in enumerate(zip(vec.inputs, vec.expected_i, vec.expected_v, vec.expected_spikes)):
+            got = [np.asarray(x).astype(np.int64).tolist() for x in step(vec.spec, vec.params, vec.current_decay, i.copy(), v.copy(), np.array(inputs, dtype=np.int64))]
+            if got != [list(want_i), list(want_v), list(want_s)]:
+                failures.append(f"{vec.name} step {t} ({vec.description}): i {i.tolist()}, v {v.tolist()}, J {list(inputs)}: "
+                                f"current, membrane, spikes {got}, expected {[list(want_i), list(want_v), list(want_s)]}")
+                break
+            i, v = np.array(want_i, dtype=np.int64), np.array(want_v, dtype=np.int64)
     return failures
 
 

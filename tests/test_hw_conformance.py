@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from snnmap.errors import SnnmapError
-from snnmap.hw_models.conformance import BASE, check_conformance, check_current_conformance, load_vectors
+from snnmap.hw_models.conformance import (BASE, LOIHI, check_compartment_conformance, check_conformance, check_current_conformance,
+                                          load_compartment_vectors, load_vectors)
 from snnmap.hw_models.neuron import NeuronParams, NeuronSpec
 from snnmap.hw_models.target import load_target
 from conftest import examples
@@ -44,13 +45,20 @@ def oracle_bound(spec: NeuronSpec, u: int) -> int:
     return max(lo, min(hi, u)) if spec.overflow == "saturate" else (u - lo) % 2**spec.state_bits + lo
 
 
+def oracle_bound_current(spec: NeuronSpec, u: int) -> int:
+    lo, hi = spec.current_min, spec.current_max
+    return max(lo, min(hi, u)) if spec.current_mode == "saturate" else (u - lo) % 2**spec.state_bits + lo
+
+
 def oracle_wrap(spec: NeuronSpec, u: int) -> int:
-    return (u - spec.state_min) % 2**spec.state_bits + spec.state_min
+    half = 2 ** (spec.state_bits - 1)
+    return (u + half) % 2**spec.state_bits - half
 
 
 def oracle_neuron(spec: NeuronSpec, p: NeuronParams, v: int, syn: int) -> tuple[int, int]:
     """One neuron, one step, in exact Python integers, following the docstring step by step."""
     leaked = oracle_leak(spec, p.decay, v)
+    syn = syn * 2**spec.input_shift
     drive, bias = (syn + p.bias, 0) if spec.bias_target == "input" else (syn, p.bias)
     if spec.membrane_saturation == "once":
         v = oracle_bound(spec, leaked + drive + bias)
@@ -69,8 +77,8 @@ def oracle_neuron(spec: NeuronSpec, p: NeuronParams, v: int, syn: int) -> tuple[
 def oracle_current(spec: NeuronSpec, decay: int, i: np.ndarray, J: np.ndarray) -> list[int]:
     """Step 1b: the CUBA current, leaked and bounded like the membrane."""
     if spec.current_update == "add_then_leak":
-        return [oracle_leak(spec, decay, oracle_bound(spec, int(a) + int(b))) for a, b in zip(i, J)]
-    return [oracle_bound(spec, oracle_leak(spec, decay, int(a)) + int(b)) for a, b in zip(i, J)]
+        return [oracle_leak(spec, decay, oracle_bound_current(spec, int(a) + int(b))) for a, b in zip(i, J)]
+    return [oracle_bound_current(spec, oracle_leak(spec, decay, int(a)) + int(b)) for a, b in zip(i, J)]
 
 
 def test_current_vectors_agree_with_the_oracle():
@@ -84,6 +92,41 @@ def oracle_step(spec: NeuronSpec, p: NeuronParams, v: np.ndarray, J: np.ndarray)
 
 def test_vectors_pass_the_oracle() -> None:
     assert check_conformance(oracle_step) == []
+
+
+def oracle_compartment(spec: NeuronSpec, p: NeuronParams, decay: int, i: np.ndarray, v: np.ndarray, J: np.ndarray):
+    """Steps 1 to 5 with a current: i = bound(leak(i) + J * 2**input_shift (+ input bias)), then the membrane integrates i."""
+    bias_in, bias_v = (p.bias, 0) if spec.bias_target == "input" else (0, p.bias)
+    i = oracle_current(spec, decay, i, [int(j) * 2**spec.input_shift + bias_in for j in J])
+    out = []
+    for a, cur in zip(v, i):
+        leaked = oracle_leak(spec, p.decay, int(a))
+        x = oracle_bound(spec, leaked + cur + bias_v)
+        fires = x > p.threshold if spec.threshold_compare == ">" else x >= p.threshold
+        out.append((0 if fires else x, int(fires)))  # one spike, reset to zero: the compartment vectors' spec
+    return i, [o[0] for o in out], [o[1] for o in out]
+
+
+def test_compartment_vectors_pass_the_oracle() -> None:
+    assert check_compartment_conformance(oracle_compartment) == []
+
+
+def test_compartment_vectors_are_well_formed() -> None:
+    vectors = load_compartment_vectors()
+    assert len({v.name for v in vectors}) == len(vectors) >= 9
+    for vec in vectors:
+        vec.spec.check_params(vec.params)
+        vec.spec.check_current_decay(vec.current_decay)
+        assert all(vec.spec.current_min <= x <= vec.spec.current_max for x in vec.i0), vec.name
+        assert all(vec.spec.state_min <= x <= vec.spec.state_max for x in vec.v0), vec.name
+        assert len(vec.inputs) == len(vec.expected_i) == len(vec.expected_v) == len(vec.expected_spikes) >= 1, vec.name
+
+
+def test_loihi_is_the_loihi_target() -> None:
+    assert load_target("loihi").neuron == LOIHI
+    assert (LOIHI.state_min, LOIHI.state_max, LOIHI.current_min, LOIHI.current_max) == (-(2**23 - 1), 2**23 - 1, -(2**23 - 1), 2**23)
+    assert (LOIHI.threshold_step, LOIHI.threshold_max, LOIHI.bias_min, LOIHI.bias_max) == (64, 131071 << 6, -4096 << 7, 4095 << 7)
+    assert (LOIHI.decay_min, LOIHI.current_decay_limit()) == (1, 4095)
 
 
 def test_vectors_are_well_formed() -> None:
@@ -111,6 +154,8 @@ def test_vectors_cover_the_brief() -> None:
     assert any(s.max_spikes_per_step > 1 for s in specs)
     assert {s.bias_target for s in specs} == {"input", "membrane"}
     assert {s.membrane_saturation for s in specs} == {"once", "per_term"}
+    assert {s.membrane_range for s in specs} >= {"twos_complement", "symmetric"}
+    assert any(s.input_shift and s.threshold_shift for s in specs) and any(s.bias_exponent_max for s in specs)
 
 
 def test_base_is_generic_core() -> None:

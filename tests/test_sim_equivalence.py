@@ -12,14 +12,14 @@ from hypothesis import strategies as st
 from snnmap.compilers.pipeline import compile_graph
 from snnmap.compilers.quantize import QuantizationWarning
 from snnmap.hw_models import load_target
-from snnmap.hw_models.conformance import check_conformance, check_current_conformance
+from snnmap.hw_models.conformance import check_compartment_conformance, check_conformance, check_current_conformance
 
 from snnmap import SnnmapError
 from snnmap.ir import nodes as ir
 from snnmap.ir.graph import Edge, Graph
-from snnmap.reference import integer_current, integer_step
+from snnmap.reference import integer_current, integer_drive, integer_step
 from snnmap.sim import simulate
-from snnmap.sim.neuron import current_step, neuron_step
+from snnmap.sim.neuron import current_step, drive, neuron_step
 from conftest import assert_bit_exact, examples
 
 SPEC_VARIANTS = [
@@ -157,21 +157,46 @@ def test_random_networks_split_across_cores_and_chips_are_bit_exact(case, neuron
         assert compiled.program.cores > 4 and compiled.placement.n_chips > 1
 
 
-def _as_numpy(step):
+def _as_numpy(step, shift):
     def adapted(spec, params, v, current):
         input_bias, membrane_bias = (params.bias, 0) if spec.bias_target == "input" else (0, params.bias)
         out = step(spec, params.decay, np.full(np.shape(v), params.threshold, np.int64), np.asarray(v, np.int64),
-                   np.asarray(current, np.int64) + input_bias, membrane_bias)
+                   shift(spec, np.asarray(current, np.int64), input_bias), membrane_bias)
         return tuple(np.asarray(x) for x in out)
     return adapted
 
 
-def test_both_implementations_pass_the_conformance_vectors():
-    def reference_step(spec, decay, threshold, v, current, bias):
-        return integer_step(spec, decay, torch.from_numpy(threshold), torch.from_numpy(v), torch.from_numpy(current), bias)
+def _reference_step(spec, decay, threshold, v, current, bias):
+    return integer_step(spec, decay, torch.from_numpy(threshold), torch.from_numpy(v), torch.from_numpy(current), bias)
 
-    assert check_conformance(_as_numpy(reference_step)) == []
-    assert check_conformance(_as_numpy(neuron_step)) == []
+
+def _reference_drive(spec, synaptic, input_bias):
+    return integer_drive(spec, torch.from_numpy(synaptic), input_bias).numpy()
+
+
+def test_both_implementations_pass_the_conformance_vectors():
+    assert check_conformance(_as_numpy(_reference_step, _reference_drive)) == []
+    assert check_conformance(_as_numpy(neuron_step, drive)) == []
+
+
+def test_both_implementations_pass_the_compartment_vectors():
+    """Steps 1 to 5 with a current (Loihi's u and v, hand-derived from Lava's formulas), each implementation's own functions."""
+    def reference(spec, params, decay, i, v, synaptic):
+        input_bias, membrane_bias = (params.bias, 0) if spec.bias_target == "input" else (0, params.bias)
+        i = integer_current(spec, decay, torch.from_numpy(i), integer_drive(spec, torch.from_numpy(synaptic), input_bias))[0]
+        v, spikes = integer_step(spec, params.decay, torch.full(v.shape, params.threshold), torch.from_numpy(v), i, membrane_bias)
+        return i.numpy(), v.numpy(), spikes.numpy()
+
+    def simulator(spec, params, decay, i, v, synaptic):
+        input_bias, membrane_bias = (params.bias, 0) if spec.bias_target == "input" else (0, params.bias)
+        i = current_step(spec, decay, i, drive(spec, synaptic, input_bias))
+        v, spikes = neuron_step(spec, params.decay, np.full(v.shape, params.threshold, np.int64), v, i, membrane_bias)
+        return i, v, spikes
+
+    assert check_compartment_conformance(reference) == []
+    assert check_compartment_conformance(simulator) == []
+    wrong = lambda spec, params, decay, i, v, synaptic: simulator(dataclasses.replace(spec, current_range="twos_complement"), params, decay, i, v, synaptic)  # noqa: E731
+    assert [f.split()[0] for f in check_compartment_conformance(wrong)] == ["loihi_u_wrap_edges"]
 
 
 def test_both_implementations_pass_the_current_vectors():
