@@ -1,0 +1,203 @@
+"""The built-in loihi target: Lava's bit-accurate LIF and Dense models (lava-nc 0.10.0).
+
+Random networks compiled onto `loihi` run in snnmap's simulator, its integer reference and
+an independent numpy transcription of Lava's formulas (tests/lava_bitacc.py) and must agree
+on every spike and on the final u and v. Lava's Dense delays every input by a step, the
+network input's too, while snnmap delivers inputs in their own step: snnmap is fed the
+inputs one step late (a zero step first) to run Lava's timeline.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import tomllib
+import warnings
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+import lava_bitacc as lava
+from conftest import assert_bit_exact, examples
+from snnmap.compilers.pipeline import compile_graph
+from snnmap.compilers.quantize import QuantizationWarning
+from snnmap.errors import SnnmapError
+from snnmap.hw_models.conformance import load_compartment_vectors
+from snnmap.hw_models.neuron import NeuronSpec
+from snnmap.hw_models.target import field_paths, load_target
+from snnmap.ir import nodes as ir
+from snnmap.ir.graph import Edge, Graph
+from test_hw_targets import _error
+
+_TEXT = resources.files("snnmap.hw_models.targets").joinpath("loihi.toml").read_text("utf-8")
+
+
+def _mantissa_exponent(bias: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lava's (bias_mant, bias_exp) of an effective bias: the smallest exponent whose 13-bit mantissa is exact."""
+    exp = np.zeros(bias.shape, np.int64)
+    for x in range(7, -1, -1):
+        fits = (bias % 2**x == 0) & (np.abs(bias // 2**x) <= 4095) & (bias // 2**x >= -4096)
+        exp = np.where(fits, x, exp)
+    return bias >> exp, exp
+
+
+def lava_network(qgraph) -> tuple[dict[str, lava.Lif], list[lava.Dense]]:
+    """Lava's processes for a compiled Linear network: du = 4095 - current decay, dv = 4096 - decay,
+    vth = threshold >> 6, weights 2w at weight_exp = shift - 1 (sign mode MIXED)."""
+    lifs = {}
+    for name, pop in qgraph.populations.items():
+        threshold, bias = np.broadcast_to(pop.threshold, pop.shape).ravel(), np.broadcast_to(pop.bias, pop.shape).ravel()
+        assert not np.any(threshold % 64)
+        mant, exp = _mantissa_exponent(bias)
+        lifs[name] = lava.Lif(du=4095 - pop.current_decay, dv=4096 - pop.decay, vth=threshold >> 6, bias_mant=mant, bias_exp=exp)
+    denses = []
+    for p in qgraph.projections:
+        assert p.op == "linear" and p.src_index is None
+        denses.append(lava.Dense(p.src, p.dst, 2 * p.weight.astype(np.int64), p.shift - 1))
+    return lifs, denses
+
+
+def test_the_transcription_passes_the_compartment_vectors():
+    """Lava's formulas, transcribed, against the vectors derived by hand from the same formulas."""
+    for vec in load_compartment_vectors():
+        mant, exp = _mantissa_exponent(np.array([vec.params.bias]))
+        p = lava.Lif(4095 - vec.current_decay, 4096 - vec.params.decay, np.array([vec.params.threshold >> 6]), mant, exp)
+        u, v = np.array(vec.i0, np.int32), np.array(vec.v0, np.int32)
+        for inputs, want_u, want_v, want_s in zip(vec.inputs, vec.expected_i, vec.expected_v, vec.expected_spikes):
+            u, v, s = lava.lif_step(p, u, v, np.array(inputs, np.int32))
+            assert (u.tolist(), v.tolist(), s.astype(int).tolist()) == (list(want_u), list(want_v), list(want_s)), vec.name
+
+
+def test_lava_weight_rules():
+    """MIXED weights of 8 bits are even and in -256..254: 2w for every signed 8-bit w passes unchanged."""
+    w = np.arange(-128, 128)
+    assert np.array_equal(lava.mixed_weights(2 * w), 2 * w)
+    assert lava.mixed_weights(np.array([3, -3, 300, -300])).tolist() == [2, -4, 254, -256]
+
+
+def _f(v) -> np.ndarray:
+    return np.asarray(v, np.float32)
+
+
+def random_network(rng: np.random.Generator, n_in: int, hidden: int, n_out: int, recurrent: bool, cuba: bool, bias: bool) -> Graph:
+    """Input spikes -> Linear -> LIF (CUBA, recurrent, biased at will) -> Linear -> LIF."""
+    w = lambda scale, *shape: (rng.standard_normal(shape) * scale / np.sqrt(shape[1])).astype(np.float32)  # noqa: E731
+    alpha = lambda: _f(rng.choice([0.0, 0.5, 0.6, 0.9, 1.0]))  # noqa: E731
+    syn = lambda: _f(rng.choice([0.5, 0.8]) if cuba else 0.0)  # noqa: E731
+    nodes = {"x": ir.Input((n_in,)), "fc1": ir.Linear(w(2.0, hidden, n_in), w(0.3, hidden, 1).ravel() if bias else None),
+             "lif1": ir.LIF(alpha(), _f(1.0), _f(1.0), alpha_syn=syn()),
+             "fc2": ir.Linear(w(3.0, n_out, hidden), w(0.3, n_out, 1).ravel() if bias else None),
+             "lif2": ir.LIF(alpha(), _f(1.0), _f(1.0), alpha_syn=syn()), "y": ir.Output()}
+    edges = [Edge("x", "fc1"), Edge("fc1", "lif1"), Edge("lif1", "fc2"), Edge("fc2", "lif2"), Edge("lif2", "y")]
+    if recurrent:
+        nodes["rec"] = ir.Linear(w(1.0, hidden, hidden))
+        edges += [Edge("lif1", "rec"), Edge("rec", "lif1", delay=1)]
+    return Graph(nodes, edges)
+
+
+def _loihi(neurons_per_core: int):
+    target = load_target("loihi")
+    return dataclasses.replace(target, core=dataclasses.replace(target.core, neurons_per_core=neurons_per_core))
+
+
+shapes = st.tuples(st.integers(1, 24), st.integers(1, 40), st.integers(1, 6), st.booleans(), st.booleans(), st.booleans(),
+                   st.sampled_from([1024, 7]), st.sampled_from([0.4, 0.03]), st.integers(0, 2**31))
+
+
+@settings(max_examples=examples(25), deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(shape=shapes)
+def test_random_networks_on_loihi_match_lava(shape):
+    n_in, hidden, n_out, recurrent, cuba, bias, per_core, density, seed = shape
+    rng = np.random.default_rng(seed)
+    graph = random_network(rng, n_in, hidden, n_out, recurrent, cuba, bias)
+    calibration = {"x": (rng.random((30, 2, n_in)) < density).astype(np.float32)}  # sparse calibration: dense inputs then clip and wrap
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", QuantizationWarning)
+            compiled = compile_graph(graph, _loihi(per_core), calibration)
+    except SnnmapError as exc:
+        assert "quantizes to all zeros" in str(exc), exc
+        event("refused: quantizes to all zeros")
+        return
+    steps = 40
+    x = (rng.random((steps, 3, n_in)) < rng.uniform(0.1, 0.9)).astype(np.float32)
+    late = np.concatenate([np.zeros_like(x[:1]), x[:-1]])  # Lava's Dense delays the input by a step
+    trace, ref = assert_bit_exact(compiled.program, compiled.qgraph, {"x": late})
+    spikes, u, v = lava.run(*lava_network(compiled.qgraph), {"x": x})
+    for name in compiled.qgraph.populations:
+        np.testing.assert_array_equal(ref.spikes[name].reshape(spikes[name].shape), spikes[name], err_msg=f"spikes of {name}")
+        np.testing.assert_array_equal(ref.membrane[name].reshape(v[name].shape), v[name], err_msg=f"v of {name}")
+        np.testing.assert_array_equal(ref.current[name].reshape(u[name].shape), u[name], err_msg=f"u of {name}")
+    event("wrapped or clipped" if sum(ref.saturated.values()) else "in range")
+    event("output spiked" if spikes["lif2"].any() else "output silent")
+
+
+def test_quantized_parameters_fit_lavas_registers():
+    rng = np.random.default_rng(3)
+    graph = random_network(rng, 12, 30, 4, recurrent=True, cuba=True, bias=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QuantizationWarning)
+        q = compile_graph(graph, load_target("loihi"), {"x": (rng.random((30, 2, 12)) < 0.4).astype(np.float32)}).qgraph
+    for pop in q.populations.values():
+        assert np.all(pop.threshold % 64 == 0) and 64 <= pop.threshold.min() and pop.threshold.max() >> 6 <= 131071
+        mant, exp = _mantissa_exponent(np.asarray(pop.bias))
+        assert np.array_equal(mant << exp, pop.bias) and np.all(np.abs(mant) <= 4096)
+        assert 1 <= pop.decay <= 4096 and 0 <= pop.current_decay <= 4095
+    for p in q.projections:
+        assert p.shift >= 0 and -128 <= p.weight.min() and p.weight.max() <= 127
+
+
+def test_loihi_cites_every_number():
+    target = load_target("loihi")
+    assert [p for p in field_paths() if "." in p and target.source(p) is None] == []
+    section, commented = "", set()
+    for line in _TEXT.splitlines():
+        if m := re.match(r"\[(\w+)\]", line):
+            section = m.group(1)
+        elif section != "sources" and (m := re.match(r"(\w+)\s*=.*#\s*(.+)", line)):
+            commented.add(f"{section}.{m.group(1)}")
+    assert commented == {p for p in field_paths() if "." in p}
+    lava_keys = [k for k, v in tomllib.loads(_TEXT)["sources"]["neuron"].items() if not v.startswith("choice")]
+    assert len(lava_keys) >= 25 and all("lava-nc 0.10.0" in target.sources[f"neuron.{k}"] for k in lava_keys)
+
+
+def test_generic_core_keeps_its_meaning():
+    """The new keys' values in generic-core are the defaults: a file without them loads to the same spec."""
+    spec = load_target("generic-core").neuron
+    defaults = NeuronSpec(**{f.name: getattr(spec, f.name) for f in dataclasses.fields(NeuronSpec) if f.name in (
+        "weight_bits", "state_bits", "threshold_bits", "bias_bits", "decay", "decay_bits", "rounding", "overflow", "threshold_compare",
+        "reset", "max_spikes_per_step", "synaptic_delay", "per_channel_weight_scales", "synaptic_current", "weight_exponent")})
+    assert dataclasses.replace(defaults, current_update=spec.current_update) == spec
+
+
+@pytest.mark.parametrize("changes, expected", [
+    ({"membrane_range": "symmetric", "overflow": "wrap"}, 'neuron.membrane_range = "symmetric" has 2\\*\\*state_bits - 1 values'),
+    ({"current_overflow": "wrap", "current_range": "symmetric"}, "neuron.current_range"),
+    ({"threshold_shift": 7}, "neuron.threshold_bits = 18 \\+ 7 is wider than state_bits = 24; use at most 17"),
+    ({"bias_exponent_max": 12}, "neuron.bias_bits = 13 \\+ 12 is wider"),
+    ({"decay_min": 5000}, "neuron.decay_min = 5000 is above the largest multiplicative decay, 4096"),
+    ({"current_range": "lower"}, 'neuron.current_range = "lower" is not allowed; use one of "twos_complement", "symmetric", "lower_open"'),
+    ({"input_shift": 17}, "neuron.input_shift = 17 is out of range; use an integer in 0..16"),
+])
+def test_bad_loihi_options_are_one_line_errors(tmp_path: Path, changes, expected):
+    data = tomllib.loads(_TEXT)
+    data["neuron"].update(changes)
+    assert re.search(expected, _error(tmp_path, data)), _error(tmp_path, data)
+
+
+def test_params_outside_the_mantissa_formats_are_refused():
+    from snnmap.hw_models.neuron import NeuronParams
+
+    spec = load_target("loihi").neuron
+    spec.check_params(NeuronParams(decay=1, threshold=64 * 7, bias=-3 << 7))
+    with pytest.raises(SnnmapError, match="not a multiple of 2\\*\\*6"):
+        spec.check_params(NeuronParams(decay=1, threshold=100, bias=0))
+    with pytest.raises(SnnmapError, match="no 13-bit mantissa times 2\\*\\*0..7"):
+        spec.check_params(NeuronParams(decay=1, threshold=64, bias=4097))
+    with pytest.raises(SnnmapError, match="decay = 0 is out of range.*1..4096"):
+        spec.check_params(NeuronParams(decay=0, threshold=64, bias=0))
+    assert spec.round_bias(np.array([4097.0, 4095.0, -5000.0, 1e9])).tolist() == [4096.0, 4095.0, -5000.0, 524160.0]
