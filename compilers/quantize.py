@@ -20,6 +20,12 @@ projections shift by ``e_p - m``. Where the current leaks the step's input befor
 membrane reads it (``current_update = "add_then_leak"``) the weights carry a further
 :math:`1/\alpha_{syn}`, and a bias the target adds to the membrane is the float bias's
 steady state after the current's filter, :math:`g b / (1 - \alpha_{syn})`.
+On a target with mantissa formats (Loihi as Lava models it) a synapse delivers
+:math:`w \cdot 2^{e + s}` with s the input shift (so e counts from 0 above it), the threshold is
+the nearest mantissa times :math:`2^{\text{threshold\_shift}}`, the bias the nearest mantissa times
+:math:`2^x` (``NeuronSpec.round_bias``), and decays move to the target's limits (decay_min,
+current_decay_max) with a warning; an OR neuron's weight is the smallest whose one shifted
+spike passes the smallest threshold.
 """
 
 from __future__ import annotations

@@ -201,3 +201,16 @@ def test_params_outside_the_mantissa_formats_are_refused():
     with pytest.raises(SnnmapError, match="decay = 0 is out of range.*1..4096"):
         spec.check_params(NeuronParams(decay=0, threshold=64, bias=0))
     assert spec.round_bias(np.array([4097.0, 4095.0, -5000.0, 1e9])).tolist() == [4096.0, 4095.0, -5000.0, 524160.0]
+
+
+def test_the_paper_network_compiles_and_verifies_on_loihi(tmp_path, capsys):
+    from snnmap.cli import main
+    from snnmap.demo import MODEL, bundled
+
+    assert main(["targets"]) == 0
+    assert "\nloihi: 128 cores/chip" in capsys.readouterr().out
+    out = tmp_path / "loihi"
+    assert main(["compile", str(bundled(MODEL)), "--target", "loihi", "--calibration-frames", "8", "-o", str(out)]) == 0
+    assert "SOPs per frame" in capsys.readouterr().out
+    assert main(["verify", str(out), "--frames", "8", "--seed", "2"]) == 0
+    assert capsys.readouterr().out.startswith("bit-exact: yes (")
