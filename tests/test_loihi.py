@@ -27,11 +27,10 @@ from snnmap.compilers.pipeline import compile_graph
 from snnmap.compilers.quantize import QuantizationWarning
 from snnmap.errors import SnnmapError
 from snnmap.hw_models.conformance import load_compartment_vectors
-from snnmap.hw_models.neuron import NeuronSpec
 from snnmap.hw_models.target import field_paths, load_target
 from snnmap.ir import nodes as ir
 from snnmap.ir.graph import Edge, Graph
-from test_hw_targets import _error
+from test_hw_targets import _error, _variant, _write
 
 _TEXT = resources.files("snnmap.hw_models.targets").joinpath("loihi.toml").read_text("utf-8")
 
@@ -165,13 +164,14 @@ def test_loihi_cites_every_number():
     assert len(lava_keys) >= 25 and all("lava-nc 0.10.0" in target.sources[f"neuron.{k}"] for k in lava_keys)
 
 
-def test_generic_core_keeps_its_meaning():
-    """The new keys' values in generic-core are the defaults: a file without them loads to the same spec."""
-    spec = load_target("generic-core").neuron
-    defaults = NeuronSpec(**{f.name: getattr(spec, f.name) for f in dataclasses.fields(NeuronSpec) if f.name in (
-        "weight_bits", "state_bits", "threshold_bits", "bias_bits", "decay", "decay_bits", "rounding", "overflow", "threshold_compare",
-        "reset", "max_spikes_per_step", "synaptic_delay", "per_channel_weight_scales", "synaptic_current", "weight_exponent")})
-    assert dataclasses.replace(defaults, current_update=spec.current_update) == spec
+_NEW_KEYS = ("membrane_range", "current_overflow", "current_range", "input_shift", "threshold_shift", "bias_exponent_max", "decay_min",
+             "current_decay_max")
+
+
+def test_generic_core_keeps_its_meaning(tmp_path: Path):
+    """generic-core sets the new keys to their defaults: without them it loads to the same neuron."""
+    path = _write(tmp_path, _variant(**{f"neuron__{k}": ... for k in _NEW_KEYS}, **{f"sources__neuron__{k}": ... for k in _NEW_KEYS}))
+    assert load_target(path).neuron == load_target("generic-core").neuron
 
 
 @pytest.mark.parametrize("changes, expected", [
