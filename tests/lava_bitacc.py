@@ -6,6 +6,7 @@ Written from lava-nc 0.10.0 (read, not imported: its wheel installs on Python 3.
   act_shift 6) and PyLifModelBitAcc (scale_threshold, spiking_activation: v > vth << 6);
 - lava/proc/dense/models.py: AbstractPyDenseModelBitAcc.run_spk (send last step's a_buff,
   then a_buff = (sum of weights of this step's spikes) << weight_exp, or >> -weight_exp);
+- lava/proc/sparse/models.py: AbstractPySparseModelBitAcc.run_spk, the same with scipy.sparse weights;
 - lava/utils/weightutils.py: clip_weights and truncate_weights for sign mode MIXED.
 
 It keeps Lava's integer types (int32 states, an int64 product for each decay) and its
@@ -18,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse
 
 UV_BITS = 24
 MAX_UV = 2 ** (UV_BITS - 1)
@@ -39,18 +41,25 @@ class Lif:
 
 @dataclass(frozen=True)
 class Dense:
-    """One Dense process from ``src`` (a Lif or an input) to the Lif ``dst``: weights [dst, src] as given to Lava, weight_exp."""
+    """One Dense (ndarray weights) or Sparse (scipy.sparse weights) process from ``src`` (a Lif or an
+    input) to the Lif ``dst``: weights [dst, src] as given to Lava, and weight_exp."""
 
     src: str
     dst: str
-    weights: np.ndarray
+    weights: np.ndarray | scipy.sparse.spmatrix
     weight_exp: int
 
 
-def mixed_weights(weights: np.ndarray, num_weight_bits: int = 8) -> np.ndarray:
-    """clip_weights(num_bits=8) then truncate_weights(num_weight_bits) for sign mode MIXED (Dense does both on its first step)."""
-    w = np.clip(weights.astype(np.int32), -(2**8), 2**8 - 1)
+def mixed_weights(weights, num_weight_bits: int = 8):
+    """clip_weights(num_bits=8) then truncate_weights(num_weight_bits) for sign mode MIXED (Dense and
+    Sparse do both on their first step; on a sparse matrix, to its stored values)."""
     drop = 8 - num_weight_bits + 1
+    if scipy.sparse.issparse(weights):
+        w = scipy.sparse.csr_matrix(weights, dtype=np.int32, copy=True)
+        w.data = (np.clip(w.data, -(2**8), 2**8 - 1) >> drop) << drop
+        w.eliminate_zeros()
+        return w
+    w = np.clip(weights.astype(np.int32), -(2**8), 2**8 - 1)
     return (w >> drop) << drop
 
 
@@ -76,7 +85,7 @@ def lif_step(p: Lif, u: np.ndarray, v: np.ndarray, a_in: np.ndarray) -> tuple[np
 
 
 def run(lifs: dict[str, Lif], denses: list[Dense], inputs: dict[str, np.ndarray]) -> tuple[dict, dict, dict]:
-    """Run the network on input spikes ``{name: [T, B, n]}`` (a spike generator sends step t's in step t).
+    """Run the network on inputs ``{name: [T, B, n]}``, spikes or graded integers (a generator sends step t's in step t).
 
     Every process runs once per step; a Dense sends the a_buff of the last step before it takes
     this step's spikes, so each Dense delays by one step, the inputs' too. Returns the spikes
@@ -94,8 +103,8 @@ def run(lifs: dict[str, Lif], denses: list[Dense], inputs: dict[str, np.ndarray]
             a_in[d.dst] = a_in[d.dst] + buffers[k]
         for name, p in lifs.items():
             u[name], v[name], spikes[name][t] = lif_step(p, u[name], v[name], a_in[name])
-        sent = {name: x[t].reshape(batch, -1).astype(bool) for name, x in inputs.items()} | {name: spikes[name][t] for name in lifs}
+        sent = {name: x[t].reshape(batch, -1).astype(np.int32) for name, x in inputs.items()} | {name: spikes[name][t].astype(np.int32) for name in lifs}
         for k, d in enumerate(denses):  # ... then takes this step's spikes for the next
-            accum = sent[d.src].astype(np.int32) @ weights[k].T
+            accum = np.asarray(sent[d.src] @ weights[k].T, np.int32)
             buffers[k] = (np.left_shift(accum, d.weight_exp) if d.weight_exp > 0 else np.right_shift(accum, -d.weight_exp)).astype(np.int32)
     return spikes, u, v

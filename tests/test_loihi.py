@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.sparse
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
@@ -44,9 +45,33 @@ def _mantissa_exponent(bias: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return bias >> exp, exp
 
 
+def dense_matrix(p, src_shape: tuple[int, ...], dst_shape: tuple[int, ...]) -> scipy.sparse.csr_matrix:
+    """A projection's weights as one sparse [dst, src] matrix (a Lava Sparse), expanded here on its
+    own: Linear as it is; Conv2d (groups 1) and sum pooling by the textbook index rule
+    in[y * stride - padding + k * dilation]."""
+    if p.op == "linear":
+        return scipy.sparse.csr_matrix(np.asarray(p.weight, np.int64))
+    (channels, height, width), (_, out_h, out_w) = src_shape, dst_shape
+    kh, kw = p.weight.shape[2:] if p.op == "conv2d" else p.kernel_size
+    dil = p.dilation if p.op == "conv2d" else (1, 1)
+    y, x = np.meshgrid(np.arange(out_h), np.arange(out_w), indexing="ij")
+    rows, cols, values = [], [], []
+    for o in range(dst_shape[0]):
+        for c in ([o] if p.op == "sumpool" else range(channels)):
+            for i in range(kh):
+                for j in range(kw):
+                    iy, ix = y * p.stride[0] - p.padding[0] + i * dil[0], x * p.stride[1] - p.padding[1] + j * dil[1]
+                    inside = (iy >= 0) & (iy < height) & (ix >= 0) & (ix < width)
+                    rows.append(((o * out_h + y) * out_w + x)[inside])
+                    cols.append(((c * height + iy) * width + ix)[inside])
+                    values.append(np.full(int(inside.sum()), int(p.weight) if p.op == "sumpool" else int(p.weight[o, c, i, j])))
+    shape = (int(np.prod(dst_shape)), int(np.prod(src_shape)))
+    return scipy.sparse.csr_matrix((np.concatenate(values), (np.concatenate(rows), np.concatenate(cols))), shape=shape, dtype=np.int64)
+
+
 def lava_network(qgraph) -> tuple[dict[str, lava.Lif], list[lava.Dense]]:
-    """Lava's processes for a compiled Linear network: du = 4095 - current decay, dv = 4096 - decay,
-    vth = threshold >> 6, weights 2w at weight_exp = shift - 1 (sign mode MIXED)."""
+    """Lava's processes for a compiled network: du = 4095 - current decay, dv = 4096 - decay,
+    vth = threshold >> 6, weights 2w at weight_exp = shift - 1 (sign mode MIXED), one Dense per projection."""
     lifs = {}
     for name, pop in qgraph.populations.items():
         threshold, bias = np.broadcast_to(pop.threshold, pop.shape).ravel(), np.broadcast_to(pop.bias, pop.shape).ravel()
@@ -55,8 +80,10 @@ def lava_network(qgraph) -> tuple[dict[str, lava.Lif], list[lava.Dense]]:
         lifs[name] = lava.Lif(du=4095 - pop.current_decay, dv=4096 - pop.decay, vth=threshold >> 6, bias_mant=mant, bias_exp=exp)
     denses = []
     for p in qgraph.projections:
-        assert p.op == "linear" and p.src_index is None
-        denses.append(lava.Dense(p.src, p.dst, 2 * p.weight.astype(np.int64), p.shift - 1))
+        assert p.src_index is None
+        matrix = dense_matrix(p, qgraph.source_shape(p.src), qgraph.populations[p.dst].shape)
+        matrix = matrix.toarray() if p.op == "linear" else matrix  # Dense for Linear, Sparse for the expanded kernels
+        denses.append(lava.Dense(p.src, p.dst, 2 * matrix, p.shift - 1))
     return lifs, denses
 
 
@@ -133,6 +160,29 @@ def test_random_networks_on_loihi_match_lava(shape):
         np.testing.assert_array_equal(ref.current[name].reshape(u[name].shape), u[name], err_msg=f"u of {name}")
     event("wrapped or clipped" if sum(ref.saturated.values()) else "in range")
     event("output spiked" if spikes["lif2"].any() else "output silent")
+
+
+def test_a_conv_and_max_pool_network_on_loihi_matches_lava():
+    """The paper's layer kinds (Conv2d, LIF, max pool as OR neurons, Flatten, Linear) against Lava's formulas."""
+    rng = np.random.default_rng(11)
+    w = lambda scale, *shape: (rng.standard_normal(shape) * scale).astype(np.float32)  # noqa: E731
+    nodes = {"x": ir.Input((1, 8, 8)), "conv": ir.Conv2d(w(0.6, 3, 1, 3, 3), w(0.1, 3), (1, 1), (1, 1)),
+             "lif1": ir.LIF(_f(0.6), _f(1.0), _f(1.0)), "pool": ir.MaxPool2d((2, 2), (2, 2)), "flat": ir.Flatten(),
+             "fc": ir.Linear(w(0.4, 4, 48), w(0.1, 4)), "lif2": ir.LIF(_f(0.9), _f(1.0), _f(1.0), alpha_syn=_f(0.5)), "y": ir.Output()}
+    names = list(nodes)
+    graph = Graph(nodes, [Edge(a, b) for a, b in zip(names, names[1:])])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QuantizationWarning)
+        compiled = compile_graph(graph, _loihi(20), {"x": (rng.random((30, 2, 1, 8, 8)) < 0.4).astype(np.float32)})
+    x = (rng.random((40, 2, 1, 8, 8)) < 0.4).astype(np.float32)
+    _, ref = assert_bit_exact(compiled.program, compiled.qgraph, {"x": np.concatenate([np.zeros_like(x[:1]), x[:-1]])})
+    spikes, u, v = lava.run(*lava_network(compiled.qgraph), {"x": x})
+    assert {q.kind for q in compiled.qgraph.populations.values()} == {"lif", "pool"}
+    for name in compiled.qgraph.populations:
+        assert spikes[name].any(), name
+        np.testing.assert_array_equal(ref.spikes[name].reshape(spikes[name].shape), spikes[name], err_msg=f"spikes of {name}")
+        np.testing.assert_array_equal(ref.membrane[name].reshape(v[name].shape), v[name], err_msg=f"v of {name}")
+        np.testing.assert_array_equal(ref.current[name].reshape(u[name].shape), u[name], err_msg=f"u of {name}")
 
 
 def test_quantized_parameters_fit_lavas_registers():
@@ -214,3 +264,26 @@ def test_the_paper_network_compiles_and_verifies_on_loihi(tmp_path, capsys):
     assert "SOPs per frame" in capsys.readouterr().out
     assert main(["verify", str(out), "--frames", "8", "--seed", "2"]) == 0
     assert capsys.readouterr().out.startswith("bit-exact: yes (")
+
+
+def test_the_paper_network_on_loihi_matches_lava():
+    """The bundled LidarSNN compiled onto loihi: simulator, reference and Lava's formulas agree
+    on every spike of every layer, with the kinematics as the graded integers snnmap quantized."""
+    from snnmap.demo import MODEL, bundled, load_frames
+    from snnmap.encoding import quantize_input
+    from snnmap.frontends import load_graph
+
+    calibration, evaluation = load_frames()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QuantizationWarning)
+        compiled = compile_graph(load_graph(bundled(MODEL)), load_target("loihi"), {k: v[:8, :2] for k, v in calibration.items()})
+    frames = {k: v[:12] for k, v in evaluation.items()}
+    late = {k: np.concatenate([np.zeros_like(v[:1]), v[:-1]]) for k, v in frames.items()}
+    _, ref = assert_bit_exact(compiled.program, compiled.qgraph, late)
+    graded = {k: quantize_input(compiled.qgraph.inputs[k], v, 1) for k, v in frames.items()}
+    spikes, u, v = lava.run(*lava_network(compiled.qgraph), graded)
+    for name in compiled.qgraph.populations:
+        np.testing.assert_array_equal(ref.spikes[name].reshape(spikes[name].shape), spikes[name], err_msg=f"spikes of {name}")
+        np.testing.assert_array_equal(ref.membrane[name].reshape(v[name].shape), v[name], err_msg=f"v of {name}")
+        np.testing.assert_array_equal(ref.current[name].reshape(u[name].shape), u[name], err_msg=f"u of {name}")
+    assert all(spikes[name].any() for name in spikes)
