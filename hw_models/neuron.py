@@ -114,8 +114,8 @@ PyLifModelBitAcc; lava/proc/dense/models.py, AbstractPyDenseModelBitAcc):
 - u wraps once: above 2**23 it loses 2**24, at or below -2**23 it gains 2**24
   (models.py:158-171): current_overflow = "wrap" with current_range = "lower_open", the range
   (-2**23, 2**23]. This is the modular wrap above wherever |leak(u) + J| < 3 * 2**23 (always
-  when |J| < 2**18; beyond, Lava's single subtraction and its int32 shift leave the 24-bit
-  range, which no 24-bit register holds).
+  when the synaptic sum is below 2**18, so |J| < 2**24 after the shift; beyond, Lava's single
+  subtraction and its int32 shift leave the 24-bit range, which no 24-bit register holds).
 - v' = sign(y)*(|y| >> 12), y = v*(4096 - dv) (dm_offset = 0, models.py:95,174-184):
   d = 4096 - dv in 1..4096, so decay_min = 1 (a membrane cannot forget everything in a step).
 - v = clip(v' + u + bias, -(2**23 - 1), 2**23 - 1) (models.py:176-186): overflow =
