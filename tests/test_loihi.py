@@ -232,6 +232,7 @@ def test_generic_core_keeps_its_meaning(tmp_path: Path):
     ({"decay_min": 5000}, "neuron.decay_min = 5000 is above the largest multiplicative decay, 4096"),
     ({"current_range": "lower"}, 'neuron.current_range = "lower" is not allowed; use one of "twos_complement", "symmetric", "lower_open"'),
     ({"input_shift": 17}, "neuron.input_shift = 17 is out of range; use an integer in 0..16"),
+    ({"accumulation": "saturate_per_event"}, 'neuron.input_shift = 6 shifts the summed input, which accumulation = "saturate_per_event" never forms'),
 ])
 def test_bad_loihi_options_are_one_line_errors(tmp_path: Path, changes, expected):
     data = tomllib.loads(_TEXT)
@@ -287,3 +288,26 @@ def test_the_paper_network_on_loihi_matches_lava():
         np.testing.assert_array_equal(ref.membrane[name].reshape(v[name].shape), v[name], err_msg=f"v of {name}")
         np.testing.assert_array_equal(ref.current[name].reshape(u[name].shape), u[name], err_msg=f"u of {name}")
     assert all(spikes[name].any() for name in spikes)
+
+
+def test_programs_from_before_the_new_keys_load_unchanged():
+    """A compiled folder embeds its target's tables; one written before the keys existed has none of them."""
+    from snnmap.hw_models.target import target_from_data, target_to_data
+
+    data = target_to_data(load_target("generic-core"))
+    for key in _NEW_KEYS:
+        del data["neuron"][key], data["sources"][f"neuron.{key}"]
+    assert target_from_data(data, "old program.json").neuron == load_target("generic-core").neuron
+
+
+def test_decays_beyond_lavas_offsets_move_to_the_limit_with_a_warning():
+    rng = np.random.default_rng(5)
+    nodes = {"x": ir.Input((4,)), "fc": ir.Linear((rng.standard_normal((3, 4)) * 2).astype(np.float32)),
+             "lif": ir.LIF(_f(0.0), _f(1.0), _f(1.0), alpha_syn=_f(1.0)), "y": ir.Output()}
+    graph = Graph(nodes, [Edge("x", "fc"), Edge("fc", "lif"), Edge("lif", "y")])
+    with pytest.warns(QuantizationWarning) as caught:
+        q = compile_graph(graph, load_target("loihi"), {"x": (rng.random((20, 2, 4)) < 0.5).astype(np.float32)}).qgraph
+    messages = " ".join(str(w.message) for w in caught)
+    assert "alpha 0 becomes 0.000244141, the smallest membrane decay" in messages
+    assert "alpha 1 becomes 0.999756, the largest current decay" in messages
+    assert (q.populations["lif"].decay, q.populations["lif"].current_decay) == (1, 4095)
