@@ -201,16 +201,20 @@ def test_quantized_parameters_fit_lavas_registers():
 
 
 def test_loihi_cites_every_number():
-    target = load_target("loihi")
-    assert [p for p in field_paths() if "." in p and target.source(p) is None] == []
+    """Every key the file writes has an inline source and a [sources] entry, and it writes every [neuron] field
+    (keys it leaves out of other tables take their defaults: tables that grow keep older files valid)."""
+    target, data = load_target("loihi"), tomllib.loads(_TEXT)
+    written = {f"{section}.{key}" for section, table in data.items() if isinstance(table, dict) and section != "sources" for key in table}
+    assert {p for p in field_paths() if p.startswith("neuron.")} <= written
+    assert [p for p in sorted(written) if target.source(p) is None] == []
     section, commented = "", set()
     for line in _TEXT.splitlines():
         if m := re.match(r"\[(\w+)\]", line):
             section = m.group(1)
         elif section != "sources" and (m := re.match(r"(\w+)\s*=.*#\s*(.+)", line)):
             commented.add(f"{section}.{m.group(1)}")
-    assert commented == {p for p in field_paths() if "." in p}
-    lava_keys = [k for k, v in tomllib.loads(_TEXT)["sources"]["neuron"].items() if not v.startswith("choice")]
+    assert commented == written
+    lava_keys = [k for k, v in data["sources"]["neuron"].items() if not v.startswith("choice")]
     assert len(lava_keys) >= 25 and all("lava-nc 0.10.0" in target.sources[f"neuron.{k}"] for k in lava_keys)
 
 
