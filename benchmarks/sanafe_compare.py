@@ -1,7 +1,7 @@
 """snnmap against SANA-FE 2.2.9 on the same compiled programs: spikes, energy and latency per step.
 
-The target is generic-core with synaptic_delay = 1 and the SANA-FE-priced [energy] and
-[timing] tables of ``benchmarks/loihi_sanafe_energy.toml``. Networks: the paper's conv
+The target is generic-core with synaptic_delay = 1 and the built-in loihi target's
+SANA-FE-priced [energy] and [timing] tables (``snnmap.chips.sanafe.sanafe_target``). Networks: the paper's conv
 branch (the bundled demo LidarSNN's lidar -> conv1..3 -> pools -> fc1, its trained-for-firing
 weights, 20 of the bundled LIDAR frames) and ``--networks`` random 2-3 layer networks
 (linear or conv, 40 steps). Prints per network the ratios snnmap / SANA-FE per energy term,
@@ -16,30 +16,15 @@ from __future__ import annotations
 import argparse
 import sys
 import warnings
-from importlib import resources
-from pathlib import Path
 
 import numpy as np
 
-from snnmap.chips.sanafe import compare, merge_tables
+from snnmap.chips.sanafe import compare, sanafe_target
 from snnmap.compilers.pipeline import compile_graph
-from snnmap.hw_models import load_target
 from snnmap.ir import nodes as ir
 from snnmap.ir.graph import Edge, Graph
 
-TABLES = Path(__file__).with_name("loihi_sanafe_energy.toml")
 TERMS = ("synaptic_ops", "neuron_updates", "spikes", "messages", "hops", "total", "latency")
-
-
-def sanafe_priced_target(folder: Path, neurons_per_core: int | None = None):
-    """generic-core with synaptic_delay = 1 and SANA-FE's Loihi prices, written to ``folder``."""
-    text = resources.files("snnmap.hw_models.targets").joinpath("generic-core.toml").read_text(encoding="utf-8")
-    text = text.replace('name = "generic-core"', 'name = "generic-core-sanafe"').replace("synaptic_delay = 0 ", "synaptic_delay = 1 ")
-    if neurons_per_core is not None:
-        text = text.replace("neurons_per_core = 1024 ", f"neurons_per_core = {neurons_per_core} ")
-    path = folder / f"generic-core-sanafe-{neurons_per_core or 1024}.toml"
-    path.write_text(merge_tables(text, TABLES.read_text(encoding="utf-8")), encoding="utf-8")
-    return load_target(path)
 
 
 def conv_branch() -> tuple[Graph, dict[str, np.ndarray]]:
@@ -102,32 +87,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=20, help="frames of the conv branch")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as folder:
-        target = sanafe_priced_target(Path(folder))
-        header = f"{'network':<14} " + " ".join(f"{k[:7]:>7}" for k in TERMS) + "  uJ/step  SANA-FE  us/step  SANA-FE  spikes equal"
-        print("ratios snnmap / SANA-FE per energy term (energy over the run), latency per step; then energy and latency per step")
-        print(header)
-        graph, frames = conv_branch()
-        inputs = {"lidar": frames["lidar"][: args.steps]}
-        program = compile_quietly(graph, target, inputs)
-        results = [("conv branch", compare(program, inputs))]
-        print(row("conv branch", results[0][1]), f"({program.cores} cores)", flush=True)
-        rng = np.random.default_rng(args.seed)
-        for i in range(args.networks):
-            graph, inputs, per_core = random_network(rng)
-            program = compile_quietly(graph, sanafe_priced_target(Path(folder), per_core), inputs)
-            c = compare(program, inputs)
-            results.append((f"random {i}", c))
-            print(row(f"random {i}", c), f"({program.cores} cores, {c.spikes} spikes)", flush=True)
-        for key in TERMS:
-            values = np.array([c.ratios[key] for _, c in results if np.isfinite(c.ratios[key])])
-            print(f"{key:<15} ratio min {values.min():.4f} median {np.median(values):.4f} max {values.max():.4f}")
-        print(f"spikes identical on {sum(c.spikes_equal for _, c in results)} of {len(results)} networks")
-        ours, theirs = results[0][1].wall_s
-        print(f"conv branch, {args.steps} steps: snnmap simulate {ours:.3f} s, SANA-FE sim {theirs:.3f} s ({theirs / ours:.1f}x); "
-              f"snnmap's cost report (latency model included) {results[0][1].report_s:.3f} s")
+    target = sanafe_target()
+    header = f"{'network':<14} " + " ".join(f"{k[:7]:>7}" for k in TERMS) + "  uJ/step  SANA-FE  us/step  SANA-FE  spikes equal"
+    print("ratios snnmap / SANA-FE per energy term (energy over the run), latency per step; then energy and latency per step")
+    print(header)
+    graph, frames = conv_branch()
+    inputs = {"lidar": frames["lidar"][: args.steps]}
+    program = compile_quietly(graph, target, inputs)
+    results = [("conv branch", compare(program, inputs))]
+    print(row("conv branch", results[0][1]), f"({program.cores} cores)", flush=True)
+    rng = np.random.default_rng(args.seed)
+    for i in range(args.networks):
+        graph, inputs, per_core = random_network(rng)
+        program = compile_quietly(graph, sanafe_target(per_core), inputs)
+        c = compare(program, inputs)
+        results.append((f"random {i}", c))
+        print(row(f"random {i}", c), f"({program.cores} cores, {c.spikes} spikes)", flush=True)
+    for key in TERMS:
+        values = np.array([c.ratios[key] for _, c in results if np.isfinite(c.ratios[key])])
+        print(f"{key:<15} ratio min {values.min():.4f} median {np.median(values):.4f} max {values.max():.4f}")
+    print(f"spikes identical on {sum(c.spikes_equal for _, c in results)} of {len(results)} networks")
+    ours, theirs = results[0][1].wall_s
+    print(f"conv branch, {args.steps} steps: snnmap simulate {ours:.3f} s, SANA-FE sim {theirs:.3f} s ({theirs / ours:.1f}x); "
+          f"snnmap's cost report (latency model included) {results[0][1].report_s:.3f} s")
     return 0
 
 

@@ -1,7 +1,7 @@
 """Energy and latency priced as SANA-FE's Loihi file prices them, checked against SANA-FE 2.2.9.
 
-The target is generic-core with synaptic_delay = 1 and the [energy] and [timing] tables of
-``benchmarks/loihi_sanafe_energy.toml``. SANA-FE runs exactly the compiled synapses,
+The target is generic-core with synaptic_delay = 1 and the built-in loihi target's [energy]
+and [timing] tables (``snnmap.chips.sanafe.sanafe_target``). SANA-FE runs exactly the compiled synapses,
 weights, thresholds and placement (``snnmap.chips.sanafe``); its spikes must equal snnmap's
 (after its one-step delay), its energy per step be within 5 % and its latency per step within
 10 % of snnmap's. The SANA-FE tests skip when ``sanafe`` is not installed.
@@ -11,7 +11,6 @@ import dataclasses
 import importlib.util
 import sys
 import warnings
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -26,20 +25,14 @@ from snnmap.ir.graph import Edge, Graph
 from snnmap.reports.cost import cost_report, step_latency_cycles
 from snnmap.sim import simulate
 
-TABLES = Path(__file__).resolve().parents[1] / "benchmarks" / "loihi_sanafe_energy.toml"
 needs_sanafe = pytest.mark.skipif(importlib.util.find_spec("sanafe") is None or importlib.util.find_spec("yaml") is None,
                                   reason="sanafe is not installed (pip install 'snnmap[sanafe]')")
 
 
 def priced_target(tmp_path: Path, neurons_per_core: int = 1024):
-    from snnmap.chips.sanafe import merge_tables
+    from snnmap.chips.sanafe import sanafe_target
 
-    text = resources.files("snnmap.hw_models.targets").joinpath("generic-core.toml").read_text(encoding="utf-8")
-    text = (text.replace('name = "generic-core"', 'name = "generic-core-sanafe"').replace("synaptic_delay = 0 ", "synaptic_delay = 1 ")
-            .replace("neurons_per_core = 1024 ", f"neurons_per_core = {neurons_per_core} "))
-    path = tmp_path / f"sanafe-{neurons_per_core}.toml"
-    path.write_text(merge_tables(text, TABLES.read_text(encoding="utf-8")), encoding="utf-8")
-    return load_target(path)
+    return sanafe_target(neurons_per_core)
 
 
 def lif(alpha=0.75):

@@ -23,6 +23,8 @@ step 0, and the figures returned are aligned to snnmap's steps (see :class:`Sana
 
 from __future__ import annotations
 
+import dataclasses
+import importlib.util
 import os
 import tempfile
 import time
@@ -35,6 +37,7 @@ import numpy as np
 from snnmap.compilers.program import Program
 from snnmap.encoding import check_inputs, quantize_input
 from snnmap.errors import SnnmapError
+from snnmap.hw_models.target import Target, load_target
 
 INSTALL = "pip install 'snnmap[sanafe]' (SANA-FE 2.2.9 and PyYAML)"
 SCALE = 64.0  # SANA-FE's Loihi LIF quantizes the membrane to 1/64
@@ -72,9 +75,10 @@ def _no_aliases():
 def _sanafe():
     try:
         import sanafe
-        import yaml  # noqa: F401  (SANA-FE's architecture file is YAML)
     except ImportError:
         raise SnnmapError(f"SANA-FE is not installed; {INSTALL}") from None
+    if importlib.util.find_spec("yaml") is None:  # SANA-FE reads its architecture file with PyYAML
+        raise SnnmapError(f"PyYAML, which SANA-FE needs, is not installed; {INSTALL}")
     return sanafe
 
 
@@ -241,31 +245,17 @@ def _aligned(program: Program, first: dict, rest: dict, steps: int, wall: float)
     return SanafeRun(spikes, energy, 1e9 * np.asarray(perf["sim_time"], np.float64), counts, wall, steps)
 
 
-def merge_tables(target_toml: str, tables_toml: str) -> str:
-    """A target file's text with its [energy] and [timing] tables (and their [sources]
-    entries) replaced by those of ``tables_toml`` (a file of just those tables and sources,
-    such as ``benchmarks/loihi_sanafe_energy.toml``)."""
-    def split(text: str) -> tuple[str, dict[str, str], list[str]]:
-        head, tables, sources, section = [], {}, [], None
-        for line in text.splitlines():
-            stripped = line.strip()
-            if stripped.startswith("[") and stripped.endswith("]"):
-                section = stripped[1:-1]
-                tables.setdefault(section, "")
-                continue
-            if section is None:
-                head.append(line)
-            elif section == "sources":
-                sources.append(line)
-            else:
-                tables[section] += line + "\n"
-        return "\n".join(head), tables, sources
-
-    head, tables, sources = split(target_toml)
-    _, new, new_sources = split(tables_toml)
-    kept = [line for line in sources if not line.strip().startswith(("energy", "timing"))]
-    body = "".join(f"[{name}]\n{new.get(name, text) if name in ('energy', 'timing') else text}\n" for name, text in tables.items() if name != "sources")
-    return f"{head}\n{body}[sources]\n" + "\n".join(kept + [line for line in new_sources if line.strip()]) + "\n"
+def sanafe_target(neurons_per_core: int | None = None) -> Target:
+    """What SANA-FE's Loihi model computes: generic-core's neurons with the one-step delay
+    between layers that SANA-FE has, priced and timed by the built-in ``loihi`` target
+    (SANA-FE's Loihi architecture file), optionally with fewer neurons per core (more cores)."""
+    base, priced = load_target("generic-core"), load_target("loihi")
+    core = base.core if neurons_per_core is None else dataclasses.replace(base.core, neurons_per_core=neurons_per_core)
+    sources = {k: v for k, v in base.sources.items() if not k.startswith(("energy", "timing"))}
+    sources |= {k: v for k, v in priced.sources.items() if k.startswith(("energy", "timing"))}
+    return dataclasses.replace(base, name="generic-core-sanafe", core=core, neuron=dataclasses.replace(base.neuron, synaptic_delay=1),
+                               energy=priced.energy, timing=priced.timing, sources=sources,
+                               description="generic-core's neurons with a one-step delay, priced by SANA-FE's Loihi file")
 
 
 @dataclass(frozen=True)
