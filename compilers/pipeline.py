@@ -146,7 +146,7 @@ def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarr
     folded = run("fold", fold, graph, check=Graph.shapes)
     spiking = run("lower", lower, folded, input_encodings(folded, calibration, target.neuron.max_input_events))
     spiking = run("retime", retime, spiking, target.neuron)
-    float_run = run_float(spiking, calibration)
+    float_run = run_float(spiking, calibration, target.neuron)
     qgraph = run("quantize", quantize, spiking, target, calibration, float_run, check=_check_qgraph)
     integer_run = run_reference(qgraph, calibration)
     summary = quantization_summary(spiking, qgraph, calibration, float_run, integer_run)

@@ -8,7 +8,10 @@ when the target has no per-channel scales). Synapses store
 :math:`\mathrm{round}(M\theta)`, the bias :math:`\mathrm{round}(M g b)`, the decay the
 fixed-point :math:`\alpha`. M and e are as large as the formats allow: the largest
 weight fills the weight range, and M keeps the threshold, the bias and twice the largest
-membrane seen on the calibration inputs inside their registers. Where the target sets a
+membrane seen on the calibration inputs inside their registers; the calibration runs the
+float network with the target's own firing (its reset and spike caps: a subtract-reset,
+31-spike Xylo or Speck layer sends counts, not single spikes, downstream), so the peaks are
+those the chip will see. The stored weight exponent is at most ``weight_exponent_max``. Where the target sets a
 weight exponent per projection (``neuron.weight_exponent = "projection"``), e is the
 strongest projection's and every other projection p takes the smallest
 :math:`e_p \le e` at which its own largest weight still fills the range, so a weak
@@ -85,7 +88,8 @@ def _decay(spec: NeuronSpec, alpha: float, name: str, current: bool = False) -> 
             d = spec.decay_shift(alpha)
         case "none":
             if alpha != 1.0:
-                warnings.warn(f"LIF {name!r}: alpha {alpha:g} becomes 1 on a target without leak", QuantizationWarning, stacklevel=4)
+                raise QuantizationError(f"LIF {name!r} has alpha {alpha:g}, but the target's neurons do not leak (decay = \"none\", "
+                                        "integrate-and-fire); train the network with alpha = 1 or use a target with a leak")
             return 0
         case _:
             raise QuantizationError(f"LIF {name!r}: a linear-leak target cannot represent alpha {alpha:g}; use a target with multiplicative or shift decay")
@@ -177,7 +181,8 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
     else:
         ideal = np.floor(np.log2(room[live] * drive[live] / spec.weight_max))
         # the exponent in membrane units: the input shift is its smallest value, the stored shift is the rest
-        exponent = int(np.clip(ideal.min(), spec.input_shift, max(spec.input_shift, spec.state_bits - spec.weight_bits)))
+        largest = min(max(spec.input_shift, spec.state_bits - spec.weight_bits), spec.input_shift + spec.weight_exponent_max)
+        exponent = int(np.clip(ideal.min(), spec.input_shift, largest))
         scale = np.where(live, np.minimum(spec.weight_max * 2.0**exponent / np.where(live, drive, 1), room), room)
     quantized = []
     for p in projections:
@@ -290,7 +295,7 @@ def quantize(network: SpikingGraph, target: Target, calibration: Mapping[str, np
     spec = target.neuron
     network = retime(network, spec)
     _check_per_event(network, spec)
-    float_run = float_run or run_float(network, calibration)
+    float_run = float_run or run_float(network, calibration, spec)
     ports = {name: _dense_port(port, np.asarray(calibration[name])) for name, port in network.inputs.items()}
     populations, projections = {}, []
     for name, pop in network.populations.items():
@@ -320,12 +325,12 @@ def quantization_summary(network: SpikingGraph, qgraph: QGraph, inputs: Mapping[
     ``silent`` marks a spiking population whose float and quantized spikes are both zero
     on every input frame: one warning names them all, and says so first when an output
     population is among them (the agreement and command MSE of a silent network say nothing)."""
-    float_run = float_run or run_float(network, inputs)
+    float_run = float_run or run_float(network, inputs, qgraph.spec)
     integer_run = integer_run or run_reference(qgraph, inputs)
     outputs = set(qgraph.outputs.values())
     rows = []
     for name, qpop in qgraph.populations.items():
-        f, q = float_run.spikes[name], np.minimum(integer_run.spikes[name], 1)
+        f, q = float_run.spikes[name], integer_run.spikes[name]
         exponents = {p.shift for p in qgraph.into(name)}
         rows.append({
             "population": name,

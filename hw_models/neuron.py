@@ -44,7 +44,9 @@ The update, per neuron, per timestep, in this order
    not shifted). e_p >= 0 is p's weight exponent: one per
    layer, shared by every projection into it, when weight_exponent = "population"; each
    projection's own when weight_exponent = "projection" (so a weak projection keeps its
-   resolution next to a strong one). Real-valued (dense) inputs may also shift right.
+   resolution next to a strong one); the stored exponent (the part beyond input_shift) is at
+   most weight_exponent_max (Xylo's weight shift registers hold 0..7; Speck's weights have no
+   exponent, 0). Real-valued (dense) inputs may also shift right.
 1b. Synaptic current, only for a layer with a current decay (a CUBA layer; it needs
    synaptic_current = true; current_required = true means every layer must have one): a
    second state i, a signed state_bits integer that starts at 0 and is never reset. With
@@ -215,6 +217,7 @@ class NeuronSpec:
     bias_exponent_max: int = bounded(0, 16, default=0)
     decay_min: int = bounded(0, 1 << 24, default=0)
     current_decay_max: int = bounded(0, 1 << 24, default=1 << 24)
+    weight_exponent_max: int = bounded(0, 32, default=32)  # the largest stored weight exponent (Xylo's shift registers: 7; Speck: 0)
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -116,16 +116,24 @@ def _evaluate(network: SpikingGraph | QGraph, values: dict[str, torch.Tensor], c
             values[name][t] = updates[name](sum(parts) if parts else torch.zeros(batch, *pop.shape, dtype=torch.float64))
 
 
-def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatRun:
+def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray], spec: NeuronSpec | None = None) -> FloatRun:
     """Run the lowered float network: ``I = alpha_syn*I + J + bias``, ``V = alpha*V + gain*I``,
     spike ``V >= theta``, reset V to 0. The peak per channel covers V and, for a CUBA layer,
-    ``gain*I`` (the current register holds the same units)."""
+    ``gain*I`` (the current register holds the same units).
+
+    With a target's ``spec``, neurons fire as the target's do: under reset = "subtract" a
+    neuron emits ``k = min(cap, floor(V / theta))`` spikes and keeps ``V - k theta``, with the
+    target's spike cap (its output cap for the layers that drive an output; an OR neuron of a
+    max pool stays binary), so calibration sees the spike counts the chip will produce."""
     check_inputs(network.inputs, inputs, max_events=None)
     values = {k: torch.as_tensor(np.asarray(v, np.float64)) for k, v in inputs.items()}
     peak, readout = {}, {}
+    outputs = set(network.outputs.values())
 
     def neurons(name, pop):
         gain, threshold, bias = (torch.from_numpy(a) for a in (pop.gain, pop.v_threshold, pop.bias))
+        cap = 1 if spec is None or pop.kind == "pool" else spec.spike_cap(name in outputs)
+        subtract = spec is not None and spec.reset == "subtract" and pop.kind != "pool"
         state = {"v": 0.0, "i": 0.0}
         peak[name] = np.zeros(pop.shape[0])
         channel_max = lambda x: x.abs().transpose(0, 1).reshape(pop.shape[0], -1).amax(dim=1).numpy()  # noqa: E731
@@ -137,8 +145,12 @@ def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatR
                 peak[name] = np.maximum(peak[name], channel_max(gain * i))
             v = pop.alpha * state["v"] + gain * i
             peak[name] = np.maximum(peak[name], channel_max(v))
-            spikes = (v >= threshold).to(torch.float64)
-            state["v"] = v * (1.0 - spikes)
+            if subtract:
+                spikes = torch.where(v >= threshold, torch.clamp(torch.floor(v / threshold), 0, cap), 0.0)
+                state["v"] = v - spikes * threshold
+            else:
+                spikes = (v >= threshold).to(torch.float64)
+                state["v"] = v * (1.0 - spikes)
             if pop.kind == "readout":
                 readout.setdefault(name, []).append(v)
             return spikes
@@ -146,7 +158,8 @@ def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray]) -> FloatR
 
     with torch.no_grad():
         _evaluate(network, values, apply_projection, neurons)
-    return FloatRun({n: values[n].numpy().astype(np.uint8) for n in network.populations}, peak,
+    dtype = np.uint8 if spec is None else spec.spike_dtype
+    return FloatRun({n: values[n].numpy().astype(dtype) for n in network.populations}, peak,
                     {n: torch.stack(r).numpy() for n, r in readout.items()})
 
 

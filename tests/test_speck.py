@@ -226,3 +226,16 @@ def test_a_missing_sinabs_is_one_line_saying_how_to_install_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "sinabs.layers", None)
     with pytest.raises(SnnmapError, match=r"sinabs is not installed; pip install --no-deps sinabs==3.1.3 pbr"):
         sinabs_model(_quantized(_case("k1-c_out-1")))
+
+
+def test_a_leaky_network_onto_speck_is_refused_in_one_line_naming_the_layer(tmp_path, capsys):
+    from importlib import resources
+
+    from snnmap.cli import main
+
+    model = resources.files("snnmap.demo") / "lidar-snn.pt"
+    assert main(["compile", str(model), "--target", "speck", "-o", str(tmp_path / "out")]) != 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == ("snnmap: error: LIF 'conv1_lif' has alpha 0.6, but the target's neurons do not leak (decay = \"none\", "
+                       "integrate-and-fire); train the network with alpha = 1 or use a target with a leak")
+    assert not (tmp_path / "out").exists()
