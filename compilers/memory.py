@@ -64,6 +64,13 @@ def projection_entries(qgraph: QGraph, p: Projection, layout: str) -> int:
     return int(weight.size if layout != "sparse" else np.count_nonzero(weight))
 
 
+def has_bias(qgraph: QGraph, name: str) -> bool:
+    """Whether population ``name`` was trained with a bias (which takes bias memory even where it
+    quantizes to zero); qgraphs written before this was recorded: a non-zero integer bias."""
+    biased = qgraph.metadata.get("biased_layers")
+    return name in biased if biased is not None else bool(np.any(qgraph.populations[name].bias))
+
+
 def source_kind(qgraph: QGraph, p: Projection, local: set[str]) -> str:
     """"input", "local" (the source sits on the same core as the target) or "remote"."""
     if p.src in qgraph.inputs:

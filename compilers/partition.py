@@ -15,10 +15,12 @@ the layers of a core over budget.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from snnmap.compilers.objectives import OBJECTIVES, Objective, interleaved_order, lower_bound, stripes
 from snnmap.compilers.qgraph import QGraph
 from snnmap.compilers.synapses import NeuronIndex, Synapses
 from snnmap.compilers.whole_layers import map_whole_layers
@@ -46,6 +48,9 @@ class Partition:
     core_routes: np.ndarray  # [cores] routing entries (source on the core x destination core)
     connectivity_cost: float  # sum over population sources of rate * (destination cores - 1)
     core_slot: np.ndarray | None = None  # [cores] the physical core (chip * cores_per_chip + index) the mapper chose; None: placement chooses
+    objective: str = ""  # what the partition optimised (snnmap.compilers.objectives)
+    lower_bound: int = 0  # fewest cores any partition needs
+    bound_resource: str = ""  # the resource that sets the bound
 
 
 def partition_order(qgraph: QGraph, index: NeuronIndex) -> np.ndarray:
@@ -105,23 +110,54 @@ class _TooManyRoutes(Exception):
         self.core, self.routes, self.bits = core, routes, bits
 
 
-def partition(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Target, rates: np.ndarray) -> Partition:
-    """Assign every neuron to a core; ``rates`` are spikes per step per source id (length S).
+def partition(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Target, rates: np.ndarray,
+              objective: Objective = "energy") -> Partition:
+    """Assign every neuron to a core for ``objective`` (see :mod:`snnmap.compilers.objectives`);
+    ``rates`` are spikes per step per source id (length S).
 
     Routing entries depend on where the targets land, so they are checked after a fill;
     a core over its fan-out budget caps its layers' neurons per core in proportion and the
     fill is redone (at most a few times)."""
-    core = target.core
+    if objective not in OBJECTIVES:
+        raise PartitionError(f"objective {objective!r} is not one of {', '.join(OBJECTIVES)}; pick one of them")
     if target.whole_layers:
-        return _whole_layer_partition(qgraph, index, synapses, target, rates)
-    if core.conv_weight_storage != "expanded":
-        raise PartitionError(f"target {target.name!r} stores convolution kernels shared; snnmap models expanded synapse storage only, "
-                             "set core.conv_weight_storage = \"expanded\"")
+        part = _whole_layer_partition(qgraph, index, synapses, target, rates)
+        return dataclasses.replace(part, objective="whole layers", lower_bound=part.cores, bound_resource="the target's whole-layer rules")
+    if target.core.conv_weight_storage != "expanded":
+        raise PartitionError(f"target {target.name!r} stores convolution kernels shared but lets layers span cores; snnmap counts shared "
+                             "kernels only for whole layers: set core.split_layers = false, or conv_weight_storage = \"expanded\"")
     order = partition_order(qgraph, index)
+    layer_of = np.repeat(np.arange(len(qgraph.populations)), [index.sizes[n] for n in qgraph.populations])
+    stored = np.bincount(synapses.target, minlength=index.neurons) + _dense_columns(qgraph, index)
+    bits = stored * (target.neuron.weight_bits + target.core.synapse_index_bits)
+    bound, resource = lower_bound(index.neurons, int(bits.sum()), target)
+    if objective == "latency":
+        part = _striped(qgraph, index, synapses, target, rates, order, layer_of, bound)
+    else:
+        part = _fill_in_order(qgraph, index, synapses, target, rates, order, layer_of)
+        if objective == "cores" and part.cores > bound:
+            packed = _fill_in_order(qgraph, index, synapses, target, rates, interleaved_order(order, bits, layer_of, target), layer_of)
+            part = packed if packed.cores < part.cores else part
+    return dataclasses.replace(part, objective=part.objective or objective, lower_bound=bound, bound_resource=resource)
+
+
+def _dense_columns(qgraph: QGraph, index: NeuronIndex) -> np.ndarray:
+    """Stored weights of dense (real-valued) input layers per neuron: one per input column."""
+    columns = np.zeros(index.neurons, np.int64)
+    for p in qgraph.projections:
+        if p.src in qgraph.inputs and qgraph.inputs[p.src].encoding == "dense":
+            rows, width = p.weight.shape
+            columns[index.offsets[p.dst]:index.offsets[p.dst] + rows] += width
+    return columns
+
+
+def _fill_in_order(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Target, rates: np.ndarray, order: np.ndarray,
+                   layer_of: np.ndarray) -> Partition:
+    core = target.core
     position = np.empty(index.neurons, np.int32)
     position[order] = np.arange(index.neurons, dtype=np.int32)
     indptr, sources = _fan_in(qgraph, index, synapses, position)
-    layer_at = np.repeat(np.arange(len(qgraph.populations)), [index.sizes[n] for n in qgraph.populations])  # partition order is layer order
+    layer_at = layer_of[order]
     caps = np.full(len(qgraph.populations), core.neurons_per_core)
     for _ in range(8):
         fill = _fill(qgraph, index, target, order, indptr, sources, caps[layer_at])
@@ -142,6 +178,44 @@ def partition(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Ta
         f"core {over.core} needs {over.routes:,} routing entries ({over.bits:,} bits), {target.name} allows {core.max_fanout:,} entries "
         f"and {core.routing_memory_bits:,} bits per core, even with fewer neurons per core; its neurons reach too many cores: "
         "use a target with more fan-out or narrow the layers they feed")
+
+
+def _striped(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Target, rates: np.ndarray, order: np.ndarray,
+             layer_of: np.ndarray, bound: int) -> Partition:
+    """Every layer striped over all cores of the fewest chips on which the stripes keep every
+    budget; the energy fill, marked so, where no chip count does."""
+    core = target.core
+    per_chip = target.chip.cores_per_chip
+    for chips in range(math.ceil(bound / per_chip), target.chip.max_chips + 1):
+        core_of = stripes(order, layer_of, chips * per_chip)
+        used, core_of = np.unique(core_of, return_inverse=True)
+        core_of = core_of.astype(np.int32)
+        axons, stored = _usage(qgraph, index, synapses, core_of, used.size)
+        neurons = np.bincount(core_of, minlength=used.size)
+        bits = stored * (target.neuron.weight_bits + core.synapse_index_bits)
+        if neurons.max() > core.neurons_per_core or bits.max() > core.synapse_memory_bits or axons.max() > core.max_input_axons:
+            continue
+        try:
+            return _routes(index, synapses, target, rates, core_of, [core] * used.size, axons, stored)
+        except _TooManyRoutes:
+            continue
+    part = _fill_in_order(qgraph, index, synapses, target, rates, order, layer_of)
+    return dataclasses.replace(part, objective="energy (stripes over every core break a budget)")
+
+
+def _usage(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, core_of: np.ndarray, cores: int) -> tuple[np.ndarray, np.ndarray]:
+    """(distinct input axons, stored synapses) per core: spike sources and dense input columns."""
+    source = np.repeat(np.arange(index.sources, dtype=np.int64), np.diff(synapses.indptr))
+    on = core_of[synapses.target].astype(np.int64)
+    axons = np.bincount(np.unique(on * index.sources + source) // index.sources, minlength=cores)
+    stored = np.bincount(on, minlength=cores)
+    for p in qgraph.projections:
+        if p.src in qgraph.inputs and qgraph.inputs[p.src].encoding == "dense":
+            rows, width = p.weight.shape
+            on_dense = core_of[index.offsets[p.dst]:index.offsets[p.dst] + rows]
+            stored += np.bincount(on_dense, minlength=cores) * width
+            axons += (np.bincount(on_dense, minlength=cores) > 0) * width
+    return axons, stored
 
 
 def _fill(qgraph: QGraph, index: NeuronIndex, target: Target, order: np.ndarray, indptr: np.ndarray, sources: np.ndarray,
@@ -204,15 +278,7 @@ def _whole_layer_partition(qgraph: QGraph, index: NeuronIndex, synapses: Synapse
     for name, slot in assignment.items():
         core_of[index.offsets[name]:index.offsets[name] + index.sizes[name]] = used.index(slot)
     cores = len(used)
-    source = np.repeat(np.arange(index.sources, dtype=np.int64), np.diff(synapses.indptr))
-    on = core_of[synapses.target].astype(np.int64)
-    axons = np.bincount(np.unique(on * index.sources + source) // index.sources, minlength=cores)
-    stored = np.bincount(on, minlength=cores)
-    for p in qgraph.projections:
-        if p.src in qgraph.inputs and qgraph.inputs[p.src].encoding == "dense":
-            c = used.index(assignment[p.dst])
-            axons[c] += p.weight.shape[1]
-            stored[c] += p.weight.size
+    axons, stored = _usage(qgraph, index, synapses, core_of, cores)
     channels = sum(port.size for port in qgraph.inputs.values())
     if target.chip.input_channels and channels > target.chip.input_channels:
         raise PartitionError(f"the network has {channels:,} input channels, {target.name} takes {target.chip.input_channels:,}; "

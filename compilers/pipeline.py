@@ -17,6 +17,7 @@ from tqdm.auto import tqdm
 
 from snnmap.compilers.fold import fold
 from snnmap.compilers.lower import lower
+from snnmap.compilers.objectives import Objective
 from snnmap.compilers.partition import Partition, core_traffic, partition
 from snnmap.compilers.placement import Placement, place
 from snnmap.compilers.program import Program, build_program
@@ -118,14 +119,15 @@ def _check_program(program: Program) -> None:
         raise PassError("the program's CSR tables are inconsistent")
 
 
-def compile_graph(graph: Graph, target: Target, calibration: Mapping[str, np.ndarray], *, seed: int = 0, progress: bool = False) -> Compiled:
-    """Run every pass on ``graph`` for ``target``, calibrating on ``calibration`` ``{input: [T, B, ...]}``;
-    ``progress`` shows a bar on a terminal."""
+def compile_graph(graph: Graph, target: Target, calibration: Mapping[str, np.ndarray], *, seed: int = 0, progress: bool = False,
+                  objective: Objective = "energy") -> Compiled:
+    """Run every pass on ``graph`` for ``target``, calibrating on ``calibration`` ``{input: [T, B, ...]}``,
+    partitioning for ``objective`` (see :mod:`snnmap.compilers.objectives`); ``progress`` shows a bar on a terminal."""
     with tqdm(total=7, desc="compile", disable=None if progress else True, leave=False) as bar:
-        return _run_passes(graph, target, calibration, seed, bar)
+        return _run_passes(graph, target, calibration, seed, bar, objective)
 
 
-def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarray], seed: int, bar) -> Compiled:
+def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarray], seed: int, bar, objective: Objective) -> Compiled:
     done: list[str] = []
 
     def run(name: str, function: Callable, *args, check: Callable | None = None, **kwargs):
@@ -153,11 +155,13 @@ def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarr
     index = NeuronIndex.of(qgraph)
     synapses = run("expand synapses", build_synapses, qgraph, index)
     rates = source_rates(index, qgraph, integer_run, calibration)
-    part = run("partition", partition, qgraph, index, synapses, target, rates, check=lambda p: _check_partition(p, target))
+    part = run("partition", partition, qgraph, index, synapses, target, rates, objective, check=lambda p: _check_partition(p, target))
     hop_costs = (target.energy.hop_east_west_pj, target.energy.hop_north_south_pj)
     placement = run("place", place, core_traffic(part, index, rates), target.chip, seed=seed, hop_costs=hop_costs, slots=part.core_slot)
     layers = {name: sorted({p.layer for p in spiking.into(name)}) for name in spiking.populations}
     metadata = {"layers": layers, "cnn_macs_per_step": cnn_macs(graph, spiking), "calibration_steps": int(next(iter(calibration.values())).shape[0]),
-                "calibration_batch": int(next(iter(calibration.values())).shape[1]), **dict(qgraph.metadata)}
+                "calibration_batch": int(next(iter(calibration.values())).shape[1]), **dict(qgraph.metadata),
+                "partition": {"objective": part.objective, "cores": part.cores, "lower_bound": part.lower_bound, "bound_resource": part.bound_resource,
+                              "connectivity_cost": part.connectivity_cost}}
     program = run("build program", build_program, qgraph, index, synapses, part, placement, target, metadata, check=_check_program)
     return Compiled(folded, spiking, qgraph, summary, index, synapses, rates, part, placement, program)

@@ -304,7 +304,8 @@ def quantize(network: SpikingGraph, target: Target, calibration: Mapping[str, np
         projections += qprojs
     order = {p.name: i for i, p in enumerate(network.projections)}
     projections.sort(key=lambda p: order[p.name])
-    metadata = {**network.metadata, "dense_input_bits": DENSE_INPUT_BITS, "headroom": HEADROOM}
+    metadata = {**network.metadata, "dense_input_bits": DENSE_INPUT_BITS, "headroom": HEADROOM,
+                "biased_layers": sorted(name for name, pop in network.populations.items() if np.any(pop.bias))}
     return QGraph(ports, populations, tuple(projections), network.outputs, spec, target.name, metadata)
 
 

@@ -26,7 +26,7 @@ import dataclasses
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from snnmap.compilers.memory import describe, memory_for, neuron_entries, projection_entries, source_kind
+from snnmap.compilers.memory import describe, has_bias, memory_for, neuron_entries, projection_entries, source_kind
 from snnmap.compilers.qgraph import QGraph
 from snnmap.errors import SnnmapError
 from snnmap.hw_models.target import Core, Target
@@ -74,7 +74,7 @@ def _load(qgraph: QGraph, target: Target, core: Core, held: list[str]) -> tuple[
     if neurons > core.neurons_per_core:
         problems.append((neurons / core.neurons_per_core,
                          f"needs {neurons:,} neuron entries, the core has {core.neurons_per_core:,}; narrow the layer or use a larger target"))
-    biases = sum(qgraph.populations[n].shape[0] for n in held if np.any(qgraph.populations[n].bias))
+    biases = sum(qgraph.populations[n].shape[0] for n in held if has_bias(qgraph, n))
     if core.bias_entries and biases > core.bias_entries:
         problems.append((biases / core.bias_entries,
                          f"needs {biases:,} bias entries, the core has {core.bias_entries:,}; narrow the layer or train it without a bias"))

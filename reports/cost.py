@@ -74,6 +74,12 @@ Totals (``report.totals``, JSON ``totals``), one line per key: ``key`` [unit]: m
 - ``synapses_nonzero`` [synapses]: of those, with a non-zero weight
 - ``cores`` [cores]: cores used
 - ``chips`` [chips]: chips used
+- ``objective`` [-]: what the partition optimised: "energy", "cores", "latency" or "whole layers" (None for programs compiled before it was recorded)
+- ``cores_lower_bound`` [cores]: fewest cores any partition needs, max(ceil(neurons / neurons_per_core), ceil(synapse bits / synapse_memory_bits))
+- ``cores_bound_resource`` [-]: the resource that sets cores_lower_bound
+- ``multicast_cost`` [spikes/step]: sum over source neurons of calibration rate * (destination cores - 1), the partition's connectivity
+- ``busiest_core`` [-]: the core with the most busy cycles over the run (the one that sets a pipelined step)
+- ``busiest_core_share`` [-]: its busy cycles over the mean core's
 - ``memory_weight_bits`` [bits]: synapse memory, synapses * (weight_bits + synapse_index_bits)
 - ``memory_state_bits`` [bits]: neuron state, neurons * (state_bits + threshold_bits + bias_bits), + state_bits for a CUBA current
 - ``memory_routing_bits`` [bits]: routing entries * routing_entry_bits
@@ -221,7 +227,9 @@ class CostReport:
             "# snnmap cost report", "",
             f"**Model** {self.model.get('name') or 'unnamed'} (alpha {_fmt(self.model.get('alpha'))}, gain {_fmt(self.model.get('gain'))})"
             f" on **target** {self.target['name']}: {self.target['description']}. "
-            f"{t['steps']} steps x {t['batch']} samples; {t['cores']} cores on {t['chips']} chip(s).", "",
+            f"{t['steps']} steps x {t['batch']} samples; {t['cores']} cores on {t['chips']} chip(s)"
+            + (f" (lower bound {t['cores_lower_bound']}, set by {t['cores_bound_resource']}; partitioned for {t['objective']})" if t.get("objective") else "")
+            + ".", "",
             "## Totals", "", _table(totals), "",
             "## SOPs against the CNN twin's MACs", "", _table(self.conventions()), "",
             "## Energy against the CNN twin", "", _table(self.comparison), "",
@@ -676,6 +684,12 @@ def _totals(program: Program, trace: Trace, target: Target, layers: pd.DataFrame
         "steps": steps, "batch": batch, "frames": frames,
         "neurons": program.neurons, "cores": program.cores, "chips": int(np.unique(program.core_chip).size),
     }
+    mapped = program.metadata.get("partition", {})
+    t |= {"objective": mapped.get("objective"), "cores_lower_bound": mapped.get("lower_bound"), "cores_bound_resource": mapped.get("bound_resource"),
+          "multicast_cost": mapped.get("connectivity_cost")}
+    busy = per_core["cycles"].astype(np.float64)
+    t["busiest_core"] = int(np.argmax(busy))
+    t["busiest_core_share"] = float(busy.max() / busy.mean()) if busy.mean() > 0 else None
     for key in ("synapses", "synapses_nonzero", "memory_weight_bits", "memory_state_bits", "memory_routing_bits", "memory_bits", "spikes"):
         t[key] = layers[key].sum()
     t["rate"] = t["spikes"] / (program.neurons * frames)

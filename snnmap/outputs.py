@@ -51,8 +51,8 @@ def staged_dir(outdir: Path) -> Iterator[Path]:
 
 
 def compile_to_dir(graph: Graph, target_name: str, calibration: Mapping[str, np.ndarray], evaluation: Mapping[str, np.ndarray],
-                   outdir: str | Path, *, seed: int = 0, progress: bool = True):
-    """Compile, simulate ``evaluation`` for the cost report, and write the output folder; return the report."""
+                   outdir: str | Path, *, seed: int = 0, progress: bool = True, objective: str = "energy"):
+    """Compile (partitioning for ``objective``), simulate ``evaluation`` for the cost report, and write the output folder; return the report."""
     from snnmap.compilers.pipeline import compile_graph
     from snnmap.compilers.program import save_program
     from snnmap.compilers.qgraph import save_qgraph
@@ -62,9 +62,9 @@ def compile_to_dir(graph: Graph, target_name: str, calibration: Mapping[str, np.
 
     _writable_dir(outdir)  # before the compile, not after it
     target = load_target(target_name)
-    compiled = compile_graph(graph, target, calibration, seed=seed, progress=progress)
+    compiled = compile_graph(graph, target, calibration, seed=seed, progress=progress, objective=objective)
     trace = simulate(compiled.program, evaluation)
-    report = cost_report(compiled.program, trace)
+    report = cost_report(compiled.program, trace, inputs=evaluation)
     with staged_dir(Path(outdir)) as staging:
         save_program(compiled.program, staging)
         save_qgraph(compiled.qgraph, staging / "qgraph")

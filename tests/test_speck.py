@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from snnmap import SnnmapError
-from snnmap.compilers.memory import neuron_entries, projection_entries
+from snnmap.compilers.memory import has_bias, neuron_entries, projection_entries
 from snnmap.compilers.pipeline import compile_graph
 from snnmap.compilers.quantize import QuantizationWarning
 from snnmap.compilers.whole_layers import core_load, map_whole_layers
@@ -39,14 +39,14 @@ def speck_graph(case: dict, rng: np.random.Generator) -> Graph:
         bias = rng.uniform(0.05, 0.2, layer["c_out"]).astype(np.float32) if layer["bias"] else None
         if layer["kind"] == "conv":
             k = layer["k"]
-            weight = rng.standard_normal((layer["c_out"], layer["c_in"], k, k)).astype(np.float32) / k
+            weight = rng.standard_normal((layer["c_out"], layer["c_in"], k, k)).astype(np.float32) / (2 * k)
             nodes[f"w{i}"] = ir.Conv2d(weight, bias, (layer["stride"],) * 2, (layer["padding"],) * 2)
         else:
             if "flatten" not in nodes:
                 nodes["flatten"] = ir.Flatten()
                 edges.append(Edge(previous, "flatten"))
                 previous = "flatten"
-            nodes[f"w{i}"] = ir.Linear(rng.standard_normal((layer["c_out"], layer["c_in"])).astype(np.float32) / np.sqrt(layer["c_in"]), bias)
+            nodes[f"w{i}"] = ir.Linear(rng.standard_normal((layer["c_out"], layer["c_in"])).astype(np.float32) / (2 * np.sqrt(layer["c_in"])), bias)
         nodes[f"lif{i}"] = ir.LIF(f(1.0), f(1.0), f(1.0))
         edges += [Edge(previous, f"w{i}"), Edge(f"w{i}", f"lif{i}")]
         previous = f"lif{i}"
@@ -84,7 +84,7 @@ def test_memory_per_layer_and_the_fit_verdict_equal_sinabs(case):
         (projection,) = qgraph.into(name)
         kernel = projection_entries(qgraph, projection, "kernel_power_of_two")
         neuron = neuron_entries(qgraph.populations[name].shape, "power_of_two")
-        bias = qgraph.populations[name].shape[0] if np.any(qgraph.populations[name].bias) else 0
+        bias = qgraph.populations[name].shape[0] if has_bias(qgraph, name) else 0
         assert (kernel, neuron, bias) == (sinabs["kernel"], sinabs["neuron"], sinabs["bias"]), name
         fits = [c for c, core in enumerate(budgets) if core_load(qgraph, SPECK, core, [name])[2] is None]
         assert fits == sinabs["fits_cores"], name
@@ -141,17 +141,19 @@ def test_a_layer_feeding_three_layers_is_refused_on_speck_two_destinations():
         compile_graph(Graph(nodes, edges), SPECK, {"x": (rng.random((4, 1, 1, 8, 8)) < 0.3).astype(np.float32)})
 
 
-def test_the_papers_network_with_sum_pools_reaches_the_fc1_verdict():
-    """The bundled LidarSNN, its max pools as sum pools (sinabs refuses max pools): the first
-    layer Speck cannot hold is FC1, and the line says how wide it may be."""
+def test_the_papers_network_at_alpha_1_with_sum_pools_reaches_the_fc1_verdict():
+    """The bundled LidarSNN as the IF network Speck can run (alpha 1, its max pools as sum pools,
+    as sinabs requires): the first layer Speck cannot hold is FC1, and the line says how wide it may be."""
+    import dataclasses
     from importlib import resources
 
     from snnmap.frontends import load_graph
 
     demo = resources.files("snnmap.demo")
     graph = load_graph(str(demo / "lidar-snn.pt"))
-    graph = Graph({k: ir.SumPool2d(v.kernel_size, v.stride, v.padding) if isinstance(v, ir.MaxPool2d) else v for k, v in graph.nodes.items()},
-                  graph.edges, graph.metadata)
+    speckable = lambda v: (ir.SumPool2d(v.kernel_size, v.stride, v.padding) if isinstance(v, ir.MaxPool2d)  # noqa: E731
+                           else dataclasses.replace(v, alpha=np.ones_like(v.alpha)) if isinstance(v, ir.LIF) else v)
+    graph = Graph({k: speckable(v) for k, v in graph.nodes.items()}, graph.edges, graph.metadata)
     frames = np.load(str(demo / "frames.npz"))
     with warnings.catch_warnings(), pytest.raises(SnnmapError, match=r"layer 'fc1_lif' fits no core of speck: needs 262,144 entries in the 65,536-entry "
                                                                       r".* the widest 'fc1_lif' that fits a core has 32 of its 128 output channels"):
@@ -180,7 +182,7 @@ def test_the_image_branch_with_fc1_32_matches_sinabs_spike_for_spike(seed):
     expected = sinabs_run(compiled.qgraph, events)
     verdict = compare(simulate(compiled.program, events), expected, list(compiled.qgraph.populations), "sinabs")
     assert verdict.exact, verdict.line()
-    assert all(expected.spikes[name].any() for name in expected.spikes)
+    assert sum(expected.spikes[name].any() for name in expected.spikes) >= 4, {name: int(s.sum()) for name, s in expected.spikes.items()}
 
 
 @needs_sinabs

@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 from snnmap.commands.args import add_model_arguments, graph_from_args, positive, seed
+from snnmap.compilers.objectives import OBJECTIVES
 
 
 def _frames(args: argparse.Namespace, shapes: dict, frames: int | None, batch: int, seed: int, flag: str) -> dict:
@@ -35,7 +36,7 @@ def cmd_compile(args: argparse.Namespace) -> int:
     calibration = _frames(args, shapes, args.calibration_frames, 4 if not args.input else 1, args.seed, "--calibration-frames")
     evaluation = _frames(args, shapes, args.calibration_frames, 1, args.seed + 1, "--calibration-frames") if not args.input else calibration
     outdir = Path(args.output or f"{Path(args.model).stem}-{Path(args.target).stem}")
-    report = compile_to_dir(graph, args.target, calibration, evaluation, outdir, seed=args.seed)
+    report = compile_to_dir(graph, args.target, calibration, evaluation, outdir, seed=args.seed, objective=args.objective)
     print(compile_summary(report))
     print(f"\nwrote {outdir}/: program.json + program.npz, qgraph, quantization.md, report.md, report.json, CSVs")
     return 0
@@ -101,6 +102,9 @@ def register(sub) -> None:
                            "file whole, a dataset's sequences cut to 32 frames or to the shortest)")
     comp.add_argument("--input", metavar="FILE", help="calibrate on these frames (a frames .npz or a dataset folder) instead")
     comp.add_argument("--seed", type=seed, default=0, help="seed of the generated frames and the placement (default 0)")
+    comp.add_argument("--objective", choices=OBJECTIVES, default="energy",
+                      help="what the partition optimises: energy (default: layer bands, fewest packets and hops), cores (the fewest, "
+                           "down to the lower bound) or latency (every layer striped over all cores of the chips needed)")
     comp.set_defaults(run=cmd_compile)
 
     ver = sub.add_parser("verify", help="check the simulator against the PyTorch integer reference, bit for bit",

@@ -1,0 +1,90 @@
+"""Partition objectives on the paper's network: the fewest cores reach the lower bound, latency
+striping shortens the step, every one stays bit-exact; the report's bound and multicast cost
+agree with an independent count."""
+
+import math
+import warnings
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from conftest import assert_bit_exact
+from snnmap.compilers.objectives import interleaved_order, lower_bound, stripes
+from snnmap.compilers.pipeline import compile_graph
+from snnmap.compilers.quantize import QuantizationWarning
+from snnmap.frontends import load_graph
+from snnmap.hw_models import load_target
+from snnmap.reports.cost import cost_report
+from snnmap.sim import simulate
+
+TARGET = load_target("generic-core")
+
+
+@pytest.fixture(scope="module")
+def paper():
+    demo = resources.files("snnmap.demo")
+    frames = np.load(str(demo / "frames.npz"))
+    graph = load_graph(str(demo / "lidar-snn.pt"))
+    calibration = {name: frames[name] for name in graph.input_names}
+    evaluation = {name: frames[f"eval_{name}"][:24] for name in graph.input_names}
+    compiled = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QuantizationWarning)
+        for objective in ("energy", "cores", "latency"):
+            compiled[objective] = compile_graph(graph, TARGET, calibration, objective=objective)
+    return compiled, evaluation
+
+
+def _report(compiled, evaluation):
+    return cost_report(compiled.program, simulate(compiled.program, evaluation)).totals
+
+
+def test_cores_reach_the_lower_bound_and_stay_bit_exact(paper):
+    compiled, evaluation = paper
+    energy, cores = compiled["energy"], compiled["cores"]
+    assert cores.partition.cores == cores.partition.lower_bound == math.ceil(cores.index.neurons / TARGET.core.neurons_per_core) == 58
+    assert energy.partition.cores > cores.partition.cores
+    assert np.bincount(cores.partition.core_of).max() <= TARGET.core.neurons_per_core
+    assert_bit_exact(cores.program, cores.qgraph, {k: v[:8] for k, v in evaluation.items()})
+
+
+def test_latency_striping_shortens_the_step_by_a_third_and_stays_bit_exact(paper):
+    compiled, evaluation = paper
+    before, after = _report(compiled["energy"], evaluation), _report(compiled["latency"], evaluation)
+    assert after["latency_us"] < 0.7 * before["latency_us"], (before["latency_us"], after["latency_us"])
+    assert after["objective"] == "latency" and after["cores"] == TARGET.chip.cores_per_chip
+    assert_bit_exact(compiled["latency"].program, compiled["latency"].qgraph, {k: v[:8] for k, v in evaluation.items()})
+
+
+def test_the_report_states_the_bound_and_a_multicast_cost_an_independent_count_confirms(paper):
+    compiled, evaluation = paper
+    c = compiled["energy"]
+    totals = _report(c, evaluation)
+    program = c.program
+    stored_bits = int(program.synapse_target.size + sum(d.weight.size for d in program.dense)) * (TARGET.neuron.weight_bits + TARGET.core.synapse_index_bits)
+    assert (totals["cores_lower_bound"], totals["cores_bound_resource"]) == lower_bound(program.neurons, stored_bits, TARGET) == (58, "neurons")
+    source = np.repeat(np.arange(program.sources), np.diff(program.synapse_indptr))[: program.synapse_indptr[program.neurons]]
+    pairs = np.unique(source.astype(np.int64) * program.cores + program.core_of[program.synapse_target[: source.size]])
+    destinations = np.bincount(pairs // program.cores, minlength=program.neurons)
+    assert totals["multicast_cost"] == pytest.approx(float(np.sum(c.rates[: program.neurons] * np.maximum(destinations - 1, 0))))
+    assert totals["objective"] == "energy"
+
+
+def test_interleaving_fills_every_core_with_neurons_and_memory():
+    """Two layers: 3 heavy neurons per core would overflow memory alone; mixed with light ones, 2 cores suffice."""
+    target = TARGET
+    slots, capacity = target.core.neurons_per_core, target.core.synapse_memory_bits
+    heavy_bits, light_bits = capacity // 600, capacity // 4096  # 1,024 heavy neurons need 1.7 cores of memory
+    bits = np.concatenate([np.full(slots, heavy_bits), np.full(slots, light_bits)])
+    layer_of = np.repeat([0, 1], slots)
+    order = interleaved_order(np.arange(2 * slots), bits, layer_of, target)
+    assert sorted(order) == list(range(2 * slots))
+    cores = [order[:slots], order[slots:]]
+    assert all(bits[c].sum() <= capacity for c in cores)
+
+
+def test_stripes_put_band_j_of_every_layer_on_core_j():
+    layer_of = np.repeat([0, 1], [10, 4])
+    core_of = stripes(np.arange(14), layer_of, 4)
+    assert list(core_of[:10]) == [0, 0, 0, 1, 1, 2, 2, 2, 3, 3] and list(core_of[10:]) == [0, 1, 2, 3]
