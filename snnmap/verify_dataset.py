@@ -20,8 +20,11 @@ import multiprocessing
 import os
 import signal
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from snnmap.errors import SnnmapError
 from snnmap.processes import die_with_parent
@@ -30,7 +33,20 @@ from snnmap.verify import Verdict, combine
 _WORKER: dict[str, Any] = {}  # a worker's program, qgraph, comparison function and dataset root
 
 
-def _load(outdir: str, against: str, root: str) -> None:
+@dataclass(frozen=True)
+class SequenceCheck:
+    """One sequence verified by :func:`check_sequences`: its verdict, the simulator's spikes of
+    each network output ``{output name: [T, *shape]}`` (the chip's answer) and the totals of the
+    cost report of that run (:mod:`snnmap.reports.cost`)."""
+
+    name: str
+    frames: int
+    verdict: Verdict
+    outputs: dict[str, np.ndarray] = field(repr=False)
+    totals: dict[str, Any] = field(repr=False)
+
+
+def _load(outdir: str, against: str, root: str, details: bool = False) -> None:
     """Fill ``_WORKER`` with what verifying one sequence needs (once per process)."""
     from snnmap.compilers.program import load_program
     from snnmap.compilers.qgraph import load_qgraph
@@ -40,22 +56,23 @@ def _load(outdir: str, against: str, root: str) -> None:
     program = load_program(outdir)
     _WORKER.update(program=program, qgraph=load_qgraph(Path(outdir) / "qgraph"), against=against, root=root,
                    run=expected_run(against),
-                   layers=[pop.name for pop in program.populations], size=grid_size(root))
+                   layers=[pop.name for pop in program.populations], size=grid_size(root), details=details)
 
 
-def _init_worker(outdir: str, against: str, root: str, threads: int, parent: int) -> None:
+def _init_worker(outdir: str, against: str, root: str, threads: int, parent: int, details: bool = False) -> None:
     """Pool initializer: ignore SIGINT, leave with the parent, ``threads`` torch threads, load the program."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(parent)
     import torch
 
     torch.set_num_threads(threads)
-    _load(outdir, against, root)
+    _load(outdir, against, root, details)
 
 
-def _verify_sequence(task: tuple[int, dict, int | None]) -> tuple[int, str, Verdict]:
+def _verify_sequence(task: tuple[int, dict, int | None]) -> tuple[int, str, Verdict] | tuple[int, str, SequenceCheck]:
     """``(index, manifest entry, frame cap)`` -> ``(index, sequence name, verdict)``: one sequence
-    from zero state, batch 1, its first ``cap`` frames (all when None)."""
+    from zero state, batch 1, its first ``cap`` frames (all when None); a :class:`SequenceCheck`
+    in place of the verdict in a worker loaded with ``details``."""
     from snnmap.data.dataset import load_sequence
     from snnmap.sim import simulate
     from snnmap.verify import compare
@@ -64,18 +81,32 @@ def _verify_sequence(task: tuple[int, dict, int | None]) -> tuple[int, str, Verd
     w = _WORKER
     lidar, kinematics = load_sequence(w["root"], entry, w["size"]).inputs()
     inputs = {"lidar": lidar[:cap, None], "kinematics": kinematics[:cap, None]}
-    verdict = compare(simulate(w["program"], inputs), w["run"](w["qgraph"], inputs), w["layers"], w["against"])
-    return index, str(entry["name"]), verdict
+    trace = simulate(w["program"], inputs)
+    verdict = compare(trace, w["run"](w["qgraph"], inputs), w["layers"], w["against"])
+    if not w.get("details"):
+        return index, str(entry["name"]), verdict
+    from snnmap.reports.cost import cost_report
+
+    outputs = {name: trace.spikes[pop][:, 0] for name, pop in w["program"].outputs.items()}
+    totals = cost_report(w["program"], trace).totals
+    return index, str(entry["name"]), SequenceCheck(str(entry["name"]), verdict.steps, verdict, outputs, totals)
 
 
-def plan(root: str | Path, frames: int | None = None, sequences: int | None = None) -> list[tuple[int, dict, int | None]]:
+def plan(root: str | Path, frames: int | None = None, sequences: int | None = None,
+         names: list[str] | None = None) -> list[tuple[int, dict, int | None]]:
     """The tasks of a dataset verification, ``(index, manifest entry, frame cap)``: the first
-    ``sequences`` sequences (all when None), each capped at ``frames`` (whole when None).
+    ``sequences`` sequences (all when None; only those named in ``names`` when given, in
+    dataset order), each capped at ``frames`` (whole when None).
     One-line errors for an empty dataset, a malformed frame count, or asking for more sequences
     or frames than the dataset has (naming --sequences / --frames)."""
     from snnmap.data.dataset import sequence_entries
 
     entries = sequence_entries(root)
+    if names is not None:
+        unknown = sorted(set(names) - {str(e["name"]) for e in entries})
+        if unknown:
+            raise SnnmapError(f"{root}: the dataset has no sequence {unknown[0]!r}; pass sequences it lists (see 'snnmap data show {root}')")
+        entries = [e for e in entries if str(e["name"]) in set(names)]
     if not entries:
         raise SnnmapError(f"{root}: the dataset lists no sequences; write it again with 'snnmap data generate -o {root} --overwrite'")
     for entry in entries:
@@ -96,6 +127,25 @@ def verify_dataset(outdir: str | Path, root: str | Path, *, against: str = "refe
                    sequences: int | None = None, workers: int | None = None, progress: bool = True) -> Verdict:
     """Verify a compiled folder on every frame of every sequence of the dataset folder ``root``
     (see the module docstring); the verdict counts the frames and sequences checked."""
+    from snnmap.outputs import _existing
+
+    _existing(outdir)
+    results = _run(outdir, root, plan(root, frames, sequences), against, workers, progress, details=False)
+    return combine([(name, verdict) for _, name, verdict in results], frames)
+
+
+def check_sequences(outdir: str | Path, root: str | Path, names: list[str], *, against: str = "reference",
+                    workers: int | None = None, progress: bool = True) -> tuple[Verdict, list[SequenceCheck]]:
+    """Verify the sequences ``names`` of ``root`` whole, as :func:`verify_dataset` does, and keep
+    per sequence the simulator's output spikes and its cost-report totals (for the sweep's
+    on-chip accuracy and cost); returns the combined verdict and the checks in dataset order."""
+    results = _run(outdir, root, plan(root, names=names), against, workers, progress, details=True)
+    checks = [check for _, _, check in results]
+    return combine([(c.name, c.verdict) for c in checks]), checks
+
+
+def _run(outdir: str | Path, root: str | Path, tasks: list, against: str, workers: int | None, progress: bool, details: bool) -> list:
+    """Run ``tasks`` (from :func:`plan`) on ``workers`` processes; results sorted by dataset order."""
     from tqdm import tqdm
 
     from snnmap.compilers.program import load_program
@@ -103,7 +153,6 @@ def verify_dataset(outdir: str | Path, root: str | Path, *, against: str = "refe
     from snnmap.outputs import _existing
 
     outdir = _existing(outdir)
-    tasks = plan(root, frames, sequences)
     shapes = {port.name: tuple(port.shape) for port in load_program(outdir).inputs}
     if shapes != LIDAR_INPUTS:
         raise SnnmapError(f"{root}: a dataset folder holds LIDAR frames (lidar 1x59x59, kinematics 5), this network takes {shapes}; "
@@ -111,23 +160,24 @@ def verify_dataset(outdir: str | Path, root: str | Path, *, against: str = "refe
     count = min(workers or os.cpu_count() or 1, len(tasks))
     total = sum(min(e["frames"], cap or e["frames"]) for _, e, cap in tasks)
     tasks.sort(key=lambda t: -t[1]["frames"])  # longest first: the last sequence to finish is a short one
-    results: list[tuple[int, str, Verdict]] = []
+    results: list = []
+    steps = (lambda r: r[2].frames) if details else (lambda r: r[2].steps)
     with tqdm(total=total, desc=f"verify ({count} worker{'s' if count > 1 else ''})", unit="frame", file=sys.stderr,
               disable=None if progress else True, leave=False) as bar:
         if count == 1:
-            _load(str(outdir), against, str(root))
+            _load(str(outdir), against, str(root), details)
             try:
                 for task in tasks:
                     results.append(_verify_sequence(task))
-                    bar.update(results[-1][2].steps)
+                    bar.update(steps(results[-1]))
             finally:
                 _WORKER.clear()
         else:
             threads = max(1, (os.cpu_count() or 1) // count)
             context = multiprocessing.get_context("spawn")  # a fresh interpreter: no forked torch or tqdm threads
-            with context.Pool(count, initializer=_init_worker, initargs=(str(outdir), against, str(root), threads, os.getpid())) as pool:
+            with context.Pool(count, initializer=_init_worker, initargs=(str(outdir), against, str(root), threads, os.getpid(), details)) as pool:
                 for result in pool.imap_unordered(_verify_sequence, tasks):
                     results.append(result)
-                    bar.update(result[2].steps)
-    results.sort()
-    return combine([(name, verdict) for _, name, verdict in results], frames)
+                    bar.update(steps(result))
+    results.sort(key=lambda r: r[0])
+    return results

@@ -79,15 +79,18 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from snnmap.training.sweep import SweepPlan, parse_alphas, run_sweep
 
     plan = SweepPlan(parse_alphas(args.alphas), tuple(g.strip() for g in args.gain.split(",")), args.folds, args.split_seed, not args.no_cnn)
+    targets = tuple(t.strip() for t in args.targets.split(",") if t.strip())
     try:
         rows = run_sweep(args.data, args.output, plan, _settings(args), executor=args.executor, workers=args.workers,
-                         address=args.address, threads=args.threads)
+                         address=args.address, threads=args.threads, targets=targets, calibration_frames=args.calibration_frames)
     except KeyboardInterrupt:
         print(f"snnmap: finished runs are kept in {args.output}/runs.csv; rerun the same command to resume", file=sys.stderr)
         raise
     files = write_summary(args.output)
     print(Path(files["md"]).read_text())
-    print(f"{len(rows)} runs in {args.output}/runs.csv; wrote " + ", ".join(p.name for p in files.values()))
+    runs = len({r["run_id"] for r in rows})
+    print(f"{runs} runs x {len(targets)} target{'s' if len(targets) != 1 else ''} in {args.output}/runs.csv ({len(rows)} rows); wrote "
+          + ", ".join(p.name for p in files.values()))
     return 0
 
 
@@ -163,6 +166,11 @@ def register(sub) -> None:
     sweep.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes (default) or Ray tasks")
     sweep.add_argument("--workers", type=positive, help="parallel runs (local default 1 = in-process; ray: CPUs of the local Ray, default all)")
     sweep.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
+    sweep.add_argument("--targets", default="generic-core", metavar="TARGET[,TARGET...]",
+                       help="compile every trained SNN onto these targets (built-in names, see 'snnmap targets', or .toml files), "
+                            "verify it on its test fold and record on-chip MSE and cost (default generic-core)")
+    sweep.add_argument("--calibration-frames", type=positive, default=32, metavar="N",
+                       help="frames of each training sequence the compiler calibrates on (default 32)")
     sweep.add_argument("-o", "--output", required=True, metavar="RESULTS_DIR", help="results folder (created; reused to resume)")
     sweep.set_defaults(run=cmd_sweep)
 

@@ -4,18 +4,27 @@ Results folder (the driver is its only writer; every file is written atomically)
 
     sweep.json            {"format": "snnmap-sweep", "version": 1, "data": {"path", "manifest_sha256"},
                            "folds", "split_seed", "settings": {epochs, window, batch, lr, seed, init_rate, loss}}
-    runs.csv              one row per finished run (RUN_COLUMNS, then ops_<layer> per layer),
-                          rewritten after each run finishes
+    runs.csv              one row per finished run and target (RUN_COLUMNS, the deployment's
+                          TARGET_COLUMNS, then ops_<layer> per layer), rewritten after each
+                          run or deployment finishes
     models/<run_id>.pt    the trained model (snnmap model file; metrics in its metadata)
+    compiled/<run_id>/<target>/   the SNN compiled onto each target (``snnmap compile``'s folder)
     traces/<run_id>.npz   test outputs per test sequence: output_<name> [T, 2] (SNN int8
                           commands, CNN float32) and label_<name> int8 [T, 2]
     summary.{md,csv,json} and *.png   from :func:`snnmap.training.summary.write_summary`
 
-A run counts as finished when its row is in ``runs.csv``; the row is written after the
-model and trace files, so a sweep interrupted at any point (Ctrl-C, kill -9) resumes by
-running only the runs without a row. Re-running into a folder with other data or other
-training settings is refused; new alphas or gains may be added to an existing folder (the
-CNN runs are shared).
+A run counts as trained when ``runs.csv`` has a row for it; its rows are written after the
+model and trace files, one per target with status ``pending``. Each target is then deployed
+(:mod:`snnmap.training.deploy`: compiled on the training folds' frames, verified bit-exactly
+on every test frame, the on-chip MSE and the cost per frame recorded) and its row replaced
+by the finished one; the CNN's rows get its MAC energy. So a sweep interrupted at any point
+(Ctrl-C, kill -9) resumes by training only the runs without a row and deploying only the
+(run, target) pairs whose row is missing or pending: a finished compile is never redone, and
+targets may be added to a finished folder (``runs.csv`` files from before targets existed
+are deployed the same way). Deployments run in the driver process, one at a time, after
+each run is saved. Re-running into a folder with other data or other training settings is
+refused; new alphas, gains or targets may be added to an existing folder (the CNN runs are
+shared).
 
 Executors: ``local`` with ``workers=1`` trains in this process; ``workers>1`` uses a
 :class:`concurrent.futures.ProcessPoolExecutor` (spawned processes, torch threads split
@@ -51,6 +60,7 @@ from snnmap.nn import GAINS
 from snnmap.processes import die_with_parent
 from snnmap.training import train as _train
 from snnmap.training.data import TrainingData, load_training_data
+from snnmap.training.deploy import TARGET_COLUMNS, Deployment, deploy_cnn, deploy_snn, target_dirname
 from snnmap.training.train import RunResult, RunSpec, TrainSettings
 
 FORMAT = "snnmap-sweep"
@@ -92,8 +102,11 @@ class SweepPlan:
         return out
 
 
+DEFAULT_TARGETS = ("generic-core",)
+
+
 def run_row(result: RunResult, model_file: str, trace_file: str) -> dict:
-    """The ``runs.csv`` row of a finished run."""
+    """The training columns of a finished run's ``runs.csv`` rows (no target columns)."""
     ev, spec = result.evaluation, result.spec
     synaptic = sum(v["per_frame"] for k, v in ev.ops.items() if k != "fc2")
     row = {
@@ -116,16 +129,20 @@ def read_runs(results: str | os.PathLike):
     if not path.is_file():
         return pd.DataFrame(columns=list(RUN_COLUMNS))
     try:
-        table = pd.read_csv(path, dtype={"gain": str}, keep_default_na=False, na_values={"alpha": [""]})
+        blank = {c: [""] for c in ("alpha", *NUMERIC_TARGET_COLUMNS)}
+        table = pd.read_csv(path, dtype={"gain": str}, keep_default_na=False, na_values=blank)
     except (ValueError, pd.errors.ParserError) as exc:
         raise SnnmapError(f"{path} is not a readable runs table ({type(exc).__name__}); restore it or start a new results folder") from None
     missing = [c for c in RUN_COLUMNS if c not in table.columns]
     if missing:
         raise SnnmapError(f"{path} lacks the columns {', '.join(missing)}; it was not written by snnmap sweep")
     _check_numbers(path, table)
+    for column in ("target", "status", "reason", "compiled_dir"):
+        table[column] = table[column].astype(str) if column in table else ""  # a table from before targets has none
     return table
 
 
+NUMERIC_TARGET_COLUMNS = tuple(c for c in TARGET_COLUMNS if c not in ("target", "status", "reason", "compiled_dir"))
 NUMERIC_COLUMNS = ("alpha", "fold", "folds", "test_mse", "train_loss", "error_rate", "spurious_rate", "missed_rate", "test_frames",
                    "synaptic_ops_per_frame", "fc2_macs_per_frame", "elapsed_s")
 
@@ -147,7 +164,8 @@ def _write_runs(results: Path, rows: list[dict]) -> None:
     import pandas as pd
 
     table = pd.DataFrame(rows)
-    ordered = list(RUN_COLUMNS) + sorted(c for c in table.columns if c not in RUN_COLUMNS)
+    first = list(RUN_COLUMNS) + list(TARGET_COLUMNS)
+    ordered = first + sorted(c for c in table.columns if c not in first)
     text = table.reindex(columns=ordered).to_csv(index=False, float_format="%.9g")
     atomic_write(results / "runs.csv", lambda h: h.write(text), mode="w")
 
@@ -203,19 +221,32 @@ def run_sweep(
     address: str | None = None,
     progress: bool = True,
     threads: int | None = None,
+    targets: tuple[str, ...] = DEFAULT_TARGETS,
+    calibration_frames: int = 32,
 ) -> list[dict]:
-    """Run every run of ``plan`` that ``results/runs.csv`` lacks; returns all rows (old and new).
+    """Train every run of ``plan`` that ``results/runs.csv`` lacks and deploy every (run, target)
+    pair whose row is missing or pending; returns all rows (old and new, one per run and target).
 
-    Each finished run is saved and appended to ``runs.csv`` at once. Does not summarise.
-    ``threads`` sets torch's CPU threads per run (default: all cores in-process, the cores
-    split between local workers, 1 per Ray task).
+    Each finished run and each finished deployment is saved and written to ``runs.csv`` at once.
+    Does not summarise. ``threads`` sets torch's CPU threads per run (default: all cores
+    in-process, the cores split between local workers, 1 per Ray task). ``targets`` are
+    built-in names or ``.toml`` files; ``calibration_frames`` cuts each training sequence for
+    the compiler's calibration.
     """
     from tqdm.auto import tqdm
+
+    from snnmap.hw_models import load_target
 
     if executor not in EXECUTORS:
         raise SnnmapError(f"executor must be one of {', '.join(EXECUTORS)}, not {executor!r}")
     if workers is not None and workers < 1:
         raise SnnmapError(f"workers must be a positive integer, not {workers}")
+    if not targets or len(set(targets)) != len(targets):
+        raise SnnmapError(f"--targets must name one or more distinct targets, not {','.join(targets)!r}; see 'snnmap targets'")
+    if calibration_frames < 1:
+        raise SnnmapError(f"calibration frames must be a positive integer, not {calibration_frames}")
+    for target in targets:
+        load_target(target)  # an unknown name or a bad file is an error before any training
     data = load_training_data(data_dir)
     if plan.folds > len(data):
         raise SnnmapError(f"cannot split {len(data)} sequences into {plan.folds} folds; use --folds {len(data)} or fewer")
@@ -225,35 +256,95 @@ def run_sweep(
         "folds": plan.folds, "split_seed": plan.split_seed, "settings": settings.key(),
     }
     _check_config(results, config)
-    rows = read_runs(results).to_dict("records")
-    done = {r["run_id"] for r in rows}
-    todo = [spec for spec in plan.runs() if spec.run_id not in done]
+    rows = _pending_rows(read_runs(results).to_dict("records"), targets)
+    trained = {r["run_id"] for r in rows}
+    todo = [spec for spec in plan.runs() if spec.run_id not in trained]
     if any(s.model == "lidar-snn" and s.alpha == 1.0 and s.gain == "1-alpha" for s in todo):
         import warnings
 
         warnings.warn("alpha 1 with gain 1-alpha has zero input gain: that SNN never fires and always outputs -1; use --gain 1 for the integrate-and-fire limit", stacklevel=2)
     if executor == "ray" and address:
         _check_reachable(address)  # before the progress bar, so that the error is the only line
+    planned = {spec.run_id for spec in plan.runs()}
+    backlog = [r for r in rows if r["status"] == "pending" and r["run_id"] in planned]
     bar = tqdm(total=len(todo), desc="sweep runs", unit="run", disable=not progress)
+    deploys = tqdm(total=len(backlog) + len(todo) * len(targets), desc="deployments", unit="compile", disable=not progress)
+
+    def deploy(pending: list[dict]) -> None:
+        for row in pending:
+            deployment = _deploy(results, data, row, calibration_frames, settings.seed)
+            with _deferred_interrupts() as deferred:
+                row.update(deployment.row())
+                _write_runs(results, rows)
+                deploys.set_postfix(last=f"{row['run_id']} on {row['target']}: {deployment.status}")
+                deploys.update()
+            if deferred:
+                raise KeyboardInterrupt
+
+    try:
+        deploy(backlog)
+    except BaseException:
+        bar.close()
+        deploys.close()
+        raise
     stream = {"local": _local, "ray": _ray}[executor](data, todo, settings, workers, address, progress, threads)
     try:
         result, interrupted = next(stream, None), False
         while result is not None:
             with _deferred_interrupts() as deferred:
                 model_file, trace_file = _save_result(results, result)
-                rows.append(run_row(result, model_file, trace_file))
+                base = run_row(result, model_file, trace_file)
+                fresh = [{**base, **Deployment(target, "pending").row()} for target in targets]
+                rows.extend(fresh)
                 _write_runs(results, rows)
                 bar.set_postfix(last=f"{result.spec.run_id} mse {result.evaluation.mse:.4f}")
                 bar.update()
+            if not deferred and not interrupted:
+                try:
+                    deploy(fresh)
+                except KeyboardInterrupt:
+                    deferred = [signal.SIGINT]
             if deferred and not interrupted:
-                interrupted = True  # arrived during the save: the runner hands over what else has finished, then stops
+                interrupted = True  # arrived during the save or a compile: the runner hands over what else has finished, then stops
                 result = _thrown(stream)
             else:
                 result = next(stream, None)
     finally:
         stream.close()
         bar.close()
+        deploys.close()
     return rows
+
+
+def _pending_rows(rows: list[dict], targets: tuple[str, ...]) -> list[dict]:
+    """``rows`` with a pending row for every trained run and requested target that has none;
+    the target-less rows of a table from before targets become those pending rows."""
+    blank = Deployment("", "pending").row()
+    done = {(r["run_id"], r["target"]) for r in rows if r["target"]}
+    out, seen = [], set()
+    for row in rows:
+        if row["target"]:
+            out.append(row)
+        if row["run_id"] in seen:
+            continue
+        seen.add(row["run_id"])
+        base = {k: v for k, v in row.items() if k not in blank}
+        out.extend({**base, **blank, "target": t} for t in targets if (row["run_id"], t) not in done)
+    return out
+
+
+def _deploy(results: Path, data: TrainingData, row: dict, calibration_frames: int, seed: int) -> Deployment:
+    """The deployment of one pending row: the CNN's MAC energy, or the SNN compiled and verified."""
+    target = row["target"]
+    if row["model"] == "lidar-cnn":
+        return deploy_cnn(target, float(row["synaptic_ops_per_frame"]) + float(row["fc2_macs_per_frame"]))
+    from snnmap.modelfile import load_model
+
+    model_file = results / str(row["model_file"])
+    metadata = load_model(model_file).metadata
+    compiled = f"compiled/{row['run_id']}/{target_dirname(target)}"
+    return deploy_snn(model_file, data, list(metadata["train_sequences"]), list(metadata["test_sequences"]), target,
+                      results / compiled, calibration_frames=calibration_frames, seed=seed, compiled_dir=compiled)
 
 
 def _thrown(stream: Generator) -> RunResult | None:
