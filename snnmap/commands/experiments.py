@@ -79,7 +79,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from snnmap.training.sweep import SweepPlan, parse_alphas, run_sweep
 
     plan = SweepPlan(parse_alphas(args.alphas), tuple(g.strip() for g in args.gain.split(",")), args.folds, args.split_seed, not args.no_cnn)
-    targets = tuple(t.strip() for t in args.targets.split(",") if t.strip())
+    targets = () if args.targets.strip() == "none" else tuple(t.strip() for t in args.targets.split(",") if t.strip())
+    if not targets and args.targets.strip() != "none":
+        raise SnnmapError(f"--targets must name targets (see 'snnmap targets') or be none, not {args.targets!r}")
     try:
         rows = run_sweep(args.data, args.output, plan, _settings(args), executor=args.executor, workers=args.workers,
                          address=args.address, threads=args.threads, targets=targets, calibration_frames=args.calibration_frames)
@@ -89,7 +91,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     files = write_summary(args.output)
     print(Path(files["md"]).read_text())
     runs = len({r["run_id"] for r in rows})
-    print(f"{runs} runs x {len(targets)} target{'s' if len(targets) != 1 else ''} in {args.output}/runs.csv ({len(rows)} rows); wrote "
+    print(f"{runs} runs x {len(targets) or 'no'} target{'s' if len(targets) != 1 else ''} in {args.output}/runs.csv ({len(rows)} rows); wrote "
           + ", ".join(p.name for p in files.values()))
     return 0
 
@@ -168,7 +170,8 @@ def register(sub) -> None:
     sweep.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     sweep.add_argument("--targets", default="generic-core", metavar="TARGET[,TARGET...]",
                        help="compile every trained SNN onto these targets (built-in names, see 'snnmap targets', or .toml files), "
-                            "verify it on its test fold and record on-chip MSE and cost (default generic-core)")
+                            "verify it on its test fold and record on-chip MSE and cost (default generic-core; none: train only, "
+                            "a later run with targets deploys the trained models)")
     sweep.add_argument("--calibration-frames", type=positive, default=32, metavar="N",
                        help="frames of each training sequence the compiler calibrates on (default 32)")
     sweep.add_argument("-o", "--output", required=True, metavar="RESULTS_DIR", help="results folder (created; reused to resume)")

@@ -14,9 +14,21 @@ with Welch-Satterthwaite degrees of freedom and a two-sided p
 SNN's loss is higher. ``ops_ratio`` is the CNN's MACs per frame over the SNN's SOPs per
 frame on the same layers.
 
-Files (atomic): ``summary.csv`` (the configuration table), ``summary.json``
-(``{"table": [...], "welch": [...]}``), ``summary.md`` (both as Markdown) and the PNGs
-``loss_vs_alpha.png`` (Fig. 5), ``spurious_spikes.png`` (Figs. 6-8, per alpha),
+On the chips (``runs.csv`` has one row per run and target, see :mod:`snnmap.training.deploy`),
+:func:`chip_table` joins accuracy and cost per target and configuration: mean and sample
+std over the folds of the float test MSE, the on-chip test MSE (the integer network's
+commands on the event simulator), energy per inference (one frame) on the target and
+latency; the accuracy lost on the chip (on-chip minus float mean MSE), how many runs were
+bit-exact, SOPs per frame in both conventions, the energy split by term, cores and memory,
+and the compute-only and memory-inclusive estimates (the CNN's MAC energy). A target that
+refused the model has its one-line reason in ``reason``.
+
+Files (atomic): ``summary.csv`` (the configuration table), ``summary_chips.csv`` (the
+chip table), ``summary.json`` (``{"table": [...], "welch": [...], "chips": [...]}``),
+``summary.md`` (all as Markdown), ``summary.html`` (one self-contained page: the tables
+and every figure inlined, no network access needed) and the PNGs ``loss_vs_alpha.png``
+(Fig. 5, float and on-chip), ``mse_vs_energy.png`` (test MSE against energy per
+inference, one panel per target), ``spurious_spikes.png`` (Figs. 6-8, per alpha),
 ``output_traces_gain-<g>.png`` (one test sequence: the largest alpha, the best alpha and
 the CNN against the labels) and ``ops_per_frame.png`` (Fig. 9).
 """
@@ -49,10 +61,16 @@ def welch(mean1: float, std1: float, n1: int, mean2: float, std2: float, n2: int
     return float(result.statistic), float(result.pvalue)
 
 
+def training_runs(runs: pd.DataFrame) -> pd.DataFrame:
+    """One row per training run (``runs.csv`` repeats a run once per target)."""
+    return runs.drop_duplicates("run_id", keep="first").reset_index(drop=True)
+
+
 def summary_table(runs: pd.DataFrame) -> pd.DataFrame:
     """One row per configuration: model, gain, alpha, runs, test_mse_mean, test_mse_std, _MEANS, ops_ratio."""
     if runs.empty:
         raise SnnmapError("the results table has no finished runs to summarise; run the sweep first")
+    runs = training_runs(runs)
     runs = runs.assign(gain=runs["gain"].fillna("").astype(str), alpha=runs["alpha"].astype(float).fillna(-1.0))
     grouped = runs.groupby(["model", "gain", "alpha"], sort=True)
     means = [c for c in (*_MEANS, "baseline_mse") if c in runs.columns]  # baseline_mse: absent from older tables
@@ -63,6 +81,45 @@ def summary_table(runs: pd.DataFrame) -> pd.DataFrame:
     table["ops_ratio"] = (cnn.iloc[0] / table["synaptic_ops_per_frame"]).where(table["model"] == "lidar-snn") if len(cnn) else np.nan
     order = table["model"].map({"lidar-snn": 0, "lidar-cnn": 1})
     return table.assign(_o=order).sort_values(["_o", "gain", "alpha"]).drop(columns="_o").reset_index(drop=True)
+
+
+_CHIP_STATS = ("test_mse", "onchip_mse", "energy_per_frame_pj", "latency_us")
+_CHIP_MEANS = ("onchip_error_rate", "sops_per_frame", "sops_weights_per_frame", "macs_per_frame", "energy_sops_per_frame_pj",
+               "energy_updates_active_per_frame_pj", "energy_updates_inactive_per_frame_pj", "energy_packets_per_frame_pj",
+               "energy_hops_ew_per_frame_pj", "energy_hops_ns_per_frame_pj", "energy_dense_macs_per_frame_pj",
+               "energy_static_per_frame_pj", "compute_only_pj_per_frame", "memory_inclusive_pj_per_frame", "cores", "chips",
+               "memory_bits")
+CHIP_COLUMNS = ("target", "model", "gain", "alpha", "runs", "deployed", "bit_exact",
+                *(f"{c}_{s}" for c in _CHIP_STATS for s in ("mean", "std")), "onchip_loss", *_CHIP_MEANS, "reason")
+
+
+def chip_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per target and configuration (see the module doc): :data:`CHIP_COLUMNS`. Pending rows
+    (not yet deployed) count in ``runs`` but not in ``deployed``; empty without target rows."""
+    if "target" not in runs or not (runs["target"].astype(str) != "").any():
+        return pd.DataFrame(columns=list(CHIP_COLUMNS))
+    runs = runs[runs["target"].astype(str) != ""]
+    runs = runs.assign(gain=runs["gain"].fillna("").astype(str), alpha=runs["alpha"].astype(float).fillna(-1.0))
+    for column in (*_CHIP_STATS, *_CHIP_MEANS, "bit_exact"):
+        runs[column] = pd.to_numeric(runs[column], errors="coerce") if column in runs else np.nan
+    rows = []
+    for (target, model, gain, alpha), group in runs.groupby(["target", "model", "gain", "alpha"], sort=False):
+        done = group[group["status"] != "pending"]
+        row = {"target": target, "model": model, "gain": gain, "alpha": alpha if alpha >= 0 else np.nan, "runs": len(group),
+               "deployed": int(done["status"].isin(["ok", "mismatch"]).sum()), "bit_exact": int((done["bit_exact"] == 1).sum())}
+        for column in _CHIP_STATS:
+            values = done[column].dropna() if column != "test_mse" else group[column].dropna()
+            row[f"{column}_mean"] = values.mean() if len(values) else np.nan
+            row[f"{column}_std"] = values.std(ddof=1) if len(values) > 1 else np.nan
+        row["onchip_loss"] = row["onchip_mse_mean"] - done.loc[done["onchip_mse"].notna(), "test_mse"].mean() if done["onchip_mse"].notna().any() else np.nan
+        row.update({c: done[c].mean() for c in _CHIP_MEANS})
+        reasons = done.loc[done["status"].isin(["refused", "mismatch"]), "reason"].astype(str)
+        row["reason"] = reasons.iloc[0] if len(reasons) else ""
+        rows.append(row)
+    table = pd.DataFrame(rows, columns=list(CHIP_COLUMNS))
+    order = table["model"].map({"lidar-snn": 0, "lidar-cnn": 1})
+    table = table.assign(_o=order, _t=table["target"].map({t: i for i, t in enumerate(dict.fromkeys(runs["target"]))}))
+    return table.sort_values(["_t", "_o", "gain", "alpha"]).drop(columns=["_o", "_t"]).reset_index(drop=True)
 
 
 def welch_table(table: pd.DataFrame) -> pd.DataFrame:
@@ -90,25 +147,60 @@ def write_summary(results: str | os.PathLike) -> dict[str, Path]:
     runs = read_runs(results)
     table = summary_table(runs)
     tests = welch_table(table)
+    chips = chip_table(runs)
     files = {}
     text = table.to_csv(index=False, float_format="%.6g")
     atomic_write(results / "summary.csv", lambda h: h.write(text), mode="w")
-    payload = {"table": json.loads(table.to_json(orient="records")), "welch": json.loads(tests.to_json(orient="records"))}
+    chips_text = chips.to_csv(index=False, float_format="%.6g")
+    atomic_write(results / "summary_chips.csv", lambda h: h.write(chips_text), mode="w")
+    payload = {"table": json.loads(table.to_json(orient="records")), "welch": json.loads(tests.to_json(orient="records")),
+               "chips": json.loads(chips.to_json(orient="records"))}
     atomic_write(results / "summary.json", lambda h: h.write(json.dumps(payload, indent=2) + "\n"), mode="w")
-    atomic_write(results / "summary.md", lambda h: h.write(markdown(table, tests)), mode="w")
+    atomic_write(results / "summary.md", lambda h: h.write(markdown(table, tests, chips)), mode="w")
     files.update({k: results / f"summary.{k}" for k in ("csv", "json", "md")})
-    files["loss_vs_alpha"] = plot_loss(table, results / "loss_vs_alpha.png")
+    files["chips_csv"] = results / "summary_chips.csv"
+    files["loss_vs_alpha"] = plot_loss(table, results / "loss_vs_alpha.png", chips)
+    if len(chips):
+        files["mse_vs_energy"] = plot_mse_energy(chips, results / "mse_vs_energy.png")
     files["spurious_spikes"] = plot_spurious(table, results / "spurious_spikes.png")
     files["ops_per_frame"] = plot_ops(table, results / "ops_per_frame.png")
     for gain in sorted(set(runs.loc[runs["model"] == "lidar-snn", "gain"].astype(str))):
-        path = plot_traces(results, runs, table, gain, results / f"output_traces_gain-{gain}.png")
+        path = plot_traces(results, training_runs(runs), table, gain, results / f"output_traces_gain-{gain}.png")
         if path is not None:
             files[f"output_traces_gain-{gain}"] = path
+    from snnmap.training.html import write_page
+
+    figures = {k: v for k, v in files.items() if v.suffix == ".png"}
+    files["html"] = write_page(results / "summary.html", "snnmap sweep summary", _html_sections(table, tests, chips), figures)
     return files
 
 
-def markdown(table: pd.DataFrame, tests: pd.DataFrame) -> str:
-    """The configuration table and the t-test lines as Markdown."""
+CHIP_MD_COLUMNS = ("target", "model", "gain", "alpha", "runs", "bit_exact", "test_mse_mean", "test_mse_std", "onchip_mse_mean",
+                   "onchip_mse_std", "onchip_loss", "energy_per_frame_pj_mean", "energy_per_frame_pj_std", "latency_us_mean",
+                   "latency_us_std", "sops_per_frame", "sops_weights_per_frame", "compute_only_pj_per_frame",
+                   "memory_inclusive_pj_per_frame", "cores", "memory_bits", "reason")
+CHIP_ENERGY_COLUMNS = ("target", "model", "gain", "alpha", "energy_per_frame_pj_mean", "energy_sops_per_frame_pj",
+                       "energy_updates_active_per_frame_pj", "energy_updates_inactive_per_frame_pj", "energy_packets_per_frame_pj",
+                       "energy_hops_ew_per_frame_pj", "energy_hops_ns_per_frame_pj", "energy_dense_macs_per_frame_pj",
+                       "energy_static_per_frame_pj")
+CHIP_NOTE = ("Per target and configuration, over the folds (std: sample, ddof=1): float test MSE, on-chip test MSE (the integer "
+             "network on the event simulator, every test frame), onchip_loss = on-chip minus float mean MSE, runs bit-exact against "
+             "the integer reference, energy per inference (one frame) on the target (pJ) and latency (us); SOPs per frame all ops and "
+             "weight layers only; compute-only and memory-inclusive estimates (Horowitz 45 nm; the CNN's MAC energy).")
+
+
+def _html_sections(table: pd.DataFrame, tests: pd.DataFrame, chips: pd.DataFrame) -> list[tuple[str, str, pd.DataFrame]]:
+    sections = []
+    if len(chips):
+        sections.append(("Accuracy and cost on each chip", CHIP_NOTE, chips[list(CHIP_MD_COLUMNS)]))
+        sections.append(("Energy per inference by term (pJ per frame, means over folds)", "", chips[list(CHIP_ENERGY_COLUMNS)]))
+    sections.append(("Configurations (float)", "Test MSE over the cross-validation folds; synaptic ops per frame: SNN SOPs, CNN MACs (FC2 excluded).", table))
+    sections.append(("Welch's t-test, best alpha vs CNN", "", tests))
+    return sections
+
+
+def markdown(table: pd.DataFrame, tests: pd.DataFrame, chips: pd.DataFrame | None = None) -> str:
+    """The configuration table, the t-test lines and (with ``chips``) the chip tables as Markdown."""
     lines = ["# Sweep summary", "", "Test MSE over the cross-validation folds (std: sample, ddof=1); rates per output channel and frame;",
              "synaptic ops per frame: SNN SOPs, CNN MACs (FC2 excluded, its MACs listed apart).", "",
              table.astype(object).where(table.notna(), None).to_markdown(index=False, floatfmt=".4g", missingval=""), "", "## Welch's t-test, best alpha vs CNN", ""]
@@ -118,7 +210,14 @@ def markdown(table: pd.DataFrame, tests: pd.DataFrame) -> str:
                          f"vs CNN ({row['cnn_mean']:.4g} +- {row['cnn_std']:.3g}, n={row['cnn_n']}): t = {row['t']:.4g}, p = {row['p']:.4g}")
         else:
             lines.append(f"- gain {row['gain']}: best alpha {row['best_alpha']:g}; no t-test (needs the CNN and at least 2 runs each)")
+    if chips is not None and len(chips):
+        lines += ["", "## Accuracy and cost on each chip", "", CHIP_NOTE, "", _md(chips[list(CHIP_MD_COLUMNS)]), "",
+                  "## Energy per inference by term (pJ per frame, means over folds)", "", _md(chips[list(CHIP_ENERGY_COLUMNS)])]
     return "\n".join(lines) + "\n"
+
+
+def _md(frame: pd.DataFrame) -> str:
+    return frame.astype(object).where(frame.notna(), None).to_markdown(index=False, floatfmt=".4g", missingval="")
 
 
 def _figure(width: float, height: float):
@@ -148,10 +247,12 @@ def _cnn_band(ax, table: pd.DataFrame, column: str, std: str | None = None) -> N
             ax.axhspan(mean - s, mean + s, color="0.8", alpha=0.6, label="CNN +- std")
 
 
-def plot_loss(table: pd.DataFrame, path: Path) -> Path:
+def plot_loss(table: pd.DataFrame, path: Path, chips: pd.DataFrame | None = None) -> Path:
     """Test MSE against alpha per gain, deviation bars, the CNN mean +- std as a band, the
-    always-forward baseline dashed (Fig. 5). A network that cannot fire (gain 1-alpha at
-    alpha 1) is drawn at the top edge with its value written, so it does not flatten the rest."""
+    always-forward baseline dashed (Fig. 5); with ``chips``, the on-chip MSE per target and
+    gain beside each float curve (dashed, squares, shifted a little right). A network that
+    cannot fire (gain 1-alpha at alpha 1) is drawn at the top edge with its value written,
+    so it does not flatten the rest."""
     figure = _figure(6.0, 4.0)
     ax = figure.add_subplot()
     _cnn_band(ax, table, "test_mse_mean", "test_mse_std")
@@ -160,8 +261,21 @@ def plot_loss(table: pd.DataFrame, path: Path) -> Path:
     dead = (table["model"] == "lidar-snn") & (table["gain"] == "1-alpha") & (table["alpha"] == 1.0)
     live = table[~dead]
     top = 1.15 * float((live["test_mse_mean"] + live["test_mse_std"].fillna(0)).max()) if len(live) else None
+    onchip = pd.DataFrame() if chips is None else chips[(chips["model"] == "lidar-snn") & chips["onchip_mse_mean"].notna()]
+    onchip = onchip[~((onchip["gain"] == "1-alpha") & (onchip["alpha"] == 1.0))] if len(onchip) else onchip
+    if len(onchip) and top is not None:
+        top = max(top, 1.15 * float((onchip["onchip_mse_mean"] + onchip["onchip_mse_std"].fillna(0)).max()))
+    alphas = sorted(table["alpha"].dropna().unique())
+    shift = 0.06 * (min(np.diff(alphas)) if len(alphas) > 1 else 0.1)
+    targets = list(dict.fromkeys(onchip["target"])) if len(onchip) else []
     for gain, snn in table[(table["model"] == "lidar-snn") & ~dead].groupby("gain"):
-        ax.errorbar(snn["alpha"], snn["test_mse_mean"], yerr=snn["test_mse_std"].fillna(0), marker="o", capsize=3, label=f"SNN, gain {gain}")
+        line = ax.errorbar(snn["alpha"], snn["test_mse_mean"], yerr=snn["test_mse_std"].fillna(0), marker="o", capsize=3, label=f"SNN float, gain {gain}")[0]
+        for i, target in enumerate(targets):
+            part = onchip[(onchip["target"] == target) & (onchip["gain"] == gain)]
+            if len(part):
+                ax.errorbar(part["alpha"] + shift * (i + 1) / len(targets), part["onchip_mse_mean"], yerr=part["onchip_mse_std"].fillna(0),
+                            marker="s", ls="--", capsize=3, color=line.get_color(), alpha=0.8 - 0.4 * i / max(len(targets), 1),
+                            label=f"SNN on {target}, gain {gain}")
     for row in table[dead].itertuples():
         y = top if top is not None and row.test_mse_mean > top else row.test_mse_mean
         ax.plot([row.alpha], [y], "x", color="tab:orange", clip_on=False)
@@ -171,8 +285,56 @@ def plot_loss(table: pd.DataFrame, path: Path) -> Path:
         ax.set_ylim(0, top)
     ax.set_xlabel("LIF membrane decay alpha")
     ax.set_ylabel("test MSE")
-    ax.set_title("Test loss against alpha (mean +- std over folds)")
-    ax.legend(fontsize=8)
+    ax.set_title("Test loss against alpha (mean +- std over folds)" + (": float and on-chip" if targets else ""), fontsize=10)
+    ax.legend(fontsize=7)
+    return _save(figure, path)
+
+
+def plot_mse_energy(chips: pd.DataFrame, path: Path) -> Path:
+    """Test MSE against energy per inference, one panel per target: each alpha a point (on-chip
+    MSE against on-target energy, error bars the std over folds in both) per gain, and hollow
+    the same MSE at the SNN's memory-inclusive estimate; the CNN's float MSE at its compute-only
+    and memory-inclusive MAC energy as the reference. A target that refused the model says why."""
+    import textwrap
+
+    targets = list(dict.fromkeys(chips["target"]))
+    figure = _figure(5.5 * len(targets), 4.2)
+    colours = ["tab:blue", "tab:orange", "tab:green", "tab:purple"]
+    for k, target in enumerate(targets):
+        ax = figure.add_subplot(1, len(targets), k + 1)
+        part = chips[chips["target"] == target]
+        snn = part[(part["model"] == "lidar-snn") & part["onchip_mse_mean"].notna()]
+        xs = []
+        for i, (gain, rows) in enumerate(snn.groupby("gain")):
+            colour = colours[i % len(colours)]
+            ax.errorbar(rows["energy_per_frame_pj_mean"], rows["onchip_mse_mean"], xerr=rows["energy_per_frame_pj_std"].fillna(0),
+                        yerr=rows["onchip_mse_std"].fillna(0), fmt="o", color=colour, capsize=3, label=f"SNN on {target}, gain {gain}")
+            ax.plot(rows["memory_inclusive_pj_per_frame"], rows["onchip_mse_mean"], "o", mfc="none", color=colour,
+                    label=f"SNN memory-inclusive est., gain {gain}")
+            for row in rows.itertuples():
+                ax.annotate(f"a={row.alpha:g}", (row.energy_per_frame_pj_mean, row.onchip_mse_mean), textcoords="offset points",
+                            xytext=(4, 4), fontsize=7)
+            xs += list(rows["energy_per_frame_pj_mean"]) + list(rows["memory_inclusive_pj_per_frame"])
+        cnn = part[part["model"] == "lidar-cnn"]
+        if len(cnn):
+            c = cnn.iloc[0]
+            for x, marker, label in ((c["compute_only_pj_per_frame"], "D", "CNN compute-only (MACs)"),
+                                     (c["memory_inclusive_pj_per_frame"], "s", "CNN memory-inclusive (MACs)")):
+                ax.errorbar([x], [c["test_mse_mean"]], yerr=[0 if pd.isna(c["test_mse_std"]) else c["test_mse_std"]], fmt=marker,
+                            color="k", mfc="none" if marker == "s" else "k", capsize=3, label=label)
+                xs.append(x)
+        refused = part[(part["model"] == "lidar-snn") & part["onchip_mse_mean"].isna() & (part["reason"] != "")]
+        if len(snn) == 0 and len(refused):
+            ax.text(0.5, 0.5, "\n".join(textwrap.wrap(f"{target} cannot take the SNN: {refused['reason'].iloc[0]}", 40)),
+                    transform=ax.transAxes, ha="center", va="center", fontsize=8, color="tab:red")
+        finite = [x for x in xs if pd.notna(x)]
+        if finite and min(finite) > 0:
+            ax.set_xscale("log")
+        ax.set_xlabel("energy per inference (pJ per frame)")
+        ax.set_ylabel("test MSE (SNN: on-chip; CNN: float)")
+        ax.set_title(f"{target}: accuracy against energy", fontsize=10)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6)
     return _save(figure, path)
 
 

@@ -230,8 +230,9 @@ def run_sweep(
     Each finished run and each finished deployment is saved and written to ``runs.csv`` at once.
     Does not summarise. ``threads`` sets torch's CPU threads per run (default: all cores
     in-process, the cores split between local workers, 1 per Ray task). ``targets`` are
-    built-in names or ``.toml`` files; ``calibration_frames`` cuts each training sequence for
-    the compiler's calibration.
+    built-in names or ``.toml`` files (none: train only, one row per run with an empty
+    target; a later call with targets deploys them); ``calibration_frames`` cuts each
+    training sequence for the compiler's calibration.
     """
     from tqdm.auto import tqdm
 
@@ -241,8 +242,8 @@ def run_sweep(
         raise SnnmapError(f"executor must be one of {', '.join(EXECUTORS)}, not {executor!r}")
     if workers is not None and workers < 1:
         raise SnnmapError(f"workers must be a positive integer, not {workers}")
-    if not targets or len(set(targets)) != len(targets):
-        raise SnnmapError(f"--targets must name one or more distinct targets, not {','.join(targets)!r}; see 'snnmap targets'")
+    if len(set(targets)) != len(targets):
+        raise SnnmapError(f"--targets names a target twice ({','.join(targets)}); name each once")
     if calibration_frames < 1:
         raise SnnmapError(f"calibration frames must be a positive integer, not {calibration_frames}")
     for target in targets:
@@ -295,7 +296,7 @@ def run_sweep(
                 model_file, trace_file = _save_result(results, result)
                 base = run_row(result, model_file, trace_file)
                 fresh = [{**base, **Deployment(target, "pending").row()} for target in targets]
-                rows.extend(fresh)
+                rows.extend(fresh or [{**base, **Deployment("", "pending").row(), "status": ""}])
                 _write_runs(results, rows)
                 bar.set_postfix(last=f"{result.spec.run_id} mse {result.evaluation.mse:.4f}")
                 bar.update()
@@ -318,12 +319,13 @@ def run_sweep(
 
 def _pending_rows(rows: list[dict], targets: tuple[str, ...]) -> list[dict]:
     """``rows`` with a pending row for every trained run and requested target that has none;
-    the target-less rows of a table from before targets become those pending rows."""
+    the target-less rows (a run trained without targets, or a table from before targets)
+    become those pending rows, and stay as they are when no target is requested."""
     blank = Deployment("", "pending").row()
     done = {(r["run_id"], r["target"]) for r in rows if r["target"]}
     out, seen = [], set()
     for row in rows:
-        if row["target"]:
+        if row["target"] or not targets:
             out.append(row)
         if row["run_id"] in seen:
             continue
