@@ -82,8 +82,40 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from snnmap.outputs import render_report
 
-    print(render_report(args.outdir, args.format))
-    return 0
+    if args.against is None:
+        if args.tolerance or args.rtol:
+            from snnmap.errors import SnnmapError
+
+            raise SnnmapError("--tolerance and --rtol apply with --against OLD_OUT; add it or drop them")
+        print(render_report(args.outdir, args.format))
+        return 0
+    from snnmap.api import diff_reports
+    from snnmap.outputs import _existing
+
+    diff = diff_reports(_existing(args.outdir), args.against, dict(args.tolerance or []), rtol=args.rtol)
+    print(diff.text())
+    return 0 if diff.ok else 1
+
+
+def _tolerance(text: str) -> tuple[str, float]:
+    key, _, value = text.partition("=")
+    try:
+        tolerance = float(value)
+    except ValueError:
+        tolerance = -1.0
+    if not key or not tolerance >= 0 or tolerance != tolerance or tolerance == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected KEY=RELATIVE_TOLERANCE such as energy_pj=0.01, not {text!r}")
+    return key, tolerance
+
+
+def _rtol(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not (0 <= value < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a relative tolerance >= 0 such as 0.01, not {text!r}")
+    return value
 
 
 def register(sub) -> None:
@@ -127,7 +159,15 @@ def register(sub) -> None:
     demo.add_argument("-o", "--output", default="snnmap-demo", metavar="OUTDIR", help="output folder (default snnmap-demo)")
     demo.set_defaults(run=cmd_demo)
 
-    rep = sub.add_parser("report", help="print the cost report of a compiled program", description="Print OUTDIR's cost report.")
+    rep = sub.add_parser("report", help="print the cost report of a compiled program, or its difference from a stored one",
+                         description="Print OUTDIR's cost report; with --against, compare its totals with a stored report and exit 1 "
+                                     "when one moved past its tolerance or disappeared.")
     rep.add_argument("outdir", metavar="OUTDIR", help="a folder written by 'snnmap compile'")
     rep.add_argument("--format", choices=("md", "json", "csv"), default="md", help="output format (default md)")
+    rep.add_argument("--against", metavar="OLD_OUT", help="a stored compiled folder or report.json: print the totals that differ, "
+                                                          "exit 1 past the tolerances")
+    rep.add_argument("--rtol", type=_rtol, default=0.0, metavar="R", help="with --against: relative tolerance of every total "
+                                                                          "(default 0: exact)")
+    rep.add_argument("--tolerance", type=_tolerance, action="append", metavar="KEY=R",
+                     help="with --against: relative tolerance of one total, e.g. energy_pj=0.01 (repeatable)")
     rep.set_defaults(run=cmd_report)
