@@ -104,7 +104,10 @@ def _inputs(spec: Inputs, shapes: Mapping[str, tuple[int, ...]], batch: int, see
             raise SnnmapError(f"{what} has no array for input(s) {', '.join(missing)}; it holds {', '.join(sorted(spec)) or 'nothing'}")
         out = {}
         for name, shape in shapes.items():
-            value = np.asarray(spec[name], np.float32)
+            try:
+                value = np.asarray(spec[name], np.float32)
+            except (TypeError, ValueError):
+                raise SnnmapError(f"{what}: input {name!r} is not numeric; pass arrays of numbers") from None
             if value.shape[1:] == tuple(shape):
                 value = value[:, None]
             if value.ndim != len(shape) + 2 or value.shape[2:] != tuple(shape):

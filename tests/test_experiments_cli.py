@@ -45,6 +45,8 @@ def test_train_writes_a_model_with_its_metrics(data_dir, tmp_path, capsys):
     (["sweep", "--data", "{data}", "--alphas", "0.5,x", "-o", "r"], "--alphas"),
     (["sweep", "--data", "{data}", "--alphas", "0.5", "--gain", "2", "-o", "r"], "gain must be one of"),
     (["sweep", "--data", "{data}", "--alphas", "0.5", "--folds", "4", "-o", "r"], "into 4 folds"),
+    (["sweep", "--data", "{data}", "--alphas", "0.5", "--targets", "no-such-chip", "-o", "r"], "no-such-chip"),
+    (["sweep", "--data", "{data}", "--alphas", "0.5", "--targets", ",", "-o", "r"], "--targets must name targets"),
     (["summarize", "nowhere"], "no runs.csv"),
 ])
 def test_user_errors_are_one_line(data_dir, tmp_path, monkeypatch, capsys, args, message):
@@ -57,9 +59,9 @@ def test_user_errors_are_one_line(data_dir, tmp_path, monkeypatch, capsys, args,
 def test_sweep_cli_then_summarize(data_dir, tmp_path, capsys):
     out = tmp_path / "r"
     args = ["sweep", "--data", str(data_dir), "--alphas", "0.6", "--gain", "1", "--folds", "2", "--epochs", "1", "--window", "10",
-            "--device", "cpu", "-o", str(out)]
+            "--device", "cpu", "--targets", "none", "-o", str(out)]  # deployments: tests/test_sweep.py
     assert main(args) == 0
     text = capsys.readouterr().out
-    assert "Welch" in text and "4 runs" in text
+    assert "Welch" in text and "4 runs x no targets" in text
     assert main(["summarize", str(out)]) == 0
     assert "| lidar-cnn " in capsys.readouterr().out
