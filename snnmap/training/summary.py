@@ -62,7 +62,10 @@ def welch(mean1: float, std1: float, n1: int, mean2: float, std2: float, n2: int
 
 
 def training_runs(runs: pd.DataFrame) -> pd.DataFrame:
-    """One row per training run (``runs.csv`` repeats a run once per target)."""
+    """One row per training run (``runs.csv`` repeats a run once per target; a table without
+    run ids is taken as one row per run)."""
+    if "run_id" not in runs:
+        return runs
     return runs.drop_duplicates("run_id", keep="first").reset_index(drop=True)
 
 
