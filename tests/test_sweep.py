@@ -327,3 +327,25 @@ def test_sweep_target_errors(small_data, tmp_path):
     assert not (tmp_path / "r").exists()
     with pytest.raises(SnnmapError, match="twice"):
         run_sweep(small_data, tmp_path / "r", PLAN, SMALL, progress=False, targets=("generic-core", "generic-core"))
+
+
+def test_an_interrupt_during_a_compile_keeps_the_trained_run_pending(small_data, tmp_path, counted, monkeypatch):
+    out = tmp_path / "r"
+    plan = dataclasses.replace(PLAN, alphas=(0.5,))
+    real, calls = sweep_module.deploy_snn, []
+
+    def interrupted(*args, **kwargs):
+        calls.append(args[0].name)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep_module, "deploy_snn", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(small_data, out, plan, SMALL, progress=False, targets=("generic-core",), calibration_frames=6)
+    runs = read_runs(out)
+    assert list(zip(runs["run_id"], runs["status"])) == [("cnn-f0", "cnn"), ("snn-a0.5-g1-f0", "pending")] and calls == ["snn-a0.5-g1-f0.pt"]
+    counted.clear()
+    monkeypatch.setattr(sweep_module, "deploy_snn", lambda *a, **k: (calls.append(a[0].name), real(*a, **k))[1])
+    run_sweep(small_data, out, plan, SMALL, progress=False, targets=("generic-core",), calibration_frames=6)
+    assert counted == ["cnn-f1", "snn-a0.5-g1-f1"], "the interrupted run was not trained again"
+    assert calls[1:] == ["snn-a0.5-g1-f0.pt", "snn-a0.5-g1-f1.pt"]
+    assert set(read_runs(out)["status"]) == {"cnn", "ok"}
