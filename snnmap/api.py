@@ -121,8 +121,9 @@ def _inputs(spec: Inputs, shapes: Mapping[str, tuple[int, ...]], batch: int, see
 
 def compile(model_or_path: nn.Module | Graph | str | os.PathLike[str], target: str | os.PathLike[str] = DEFAULT_TARGET,
             calibration: Inputs = None, *, evaluation: Inputs = None, output: str | os.PathLike[str] | None = None,
-            seed: int = 0, trust_pickle: bool = False, progress: bool = False) -> CompiledModel:
-    """Compile ``model_or_path`` for ``target`` (a built-in name or a ``.toml`` file).
+            seed: int = 0, trust_pickle: bool = False, progress: bool = False, objective: str = "energy") -> CompiledModel:
+    """Compile ``model_or_path`` for ``target`` (a built-in name or a ``.toml`` file), partitioned
+    for ``objective`` ("energy", "cores" or "latency", as ``snnmap compile --objective``).
 
     Calibrates the quantizer on ``calibration`` (default: 32 generated frames x 4 drives) and
     builds the cost report on ``evaluation`` (default: the calibration frames when they were
@@ -143,13 +144,13 @@ def compile(model_or_path: nn.Module | Graph | str | os.PathLike[str], target: s
         from snnmap.compilers.qgraph import load_qgraph
         from snnmap.outputs import compile_to_dir
 
-        report = compile_to_dir(graph, str(target), frames, shown, output, seed=seed, progress=progress)
+        report = compile_to_dir(graph, str(target), frames, shown, output, seed=seed, progress=progress, objective=objective)
         import pandas as pd
 
         outdir = Path(output)
         return CompiledModel(load_program(outdir), load_qgraph(outdir / "qgraph"), report, pd.read_csv(outdir / "quantization.csv"), outdir)
-    compiled = compile_graph(graph, load_target(target), frames, seed=seed, progress=progress)
-    report = cost_report(compiled.program, simulate(compiled.program, shown))
+    compiled = compile_graph(graph, load_target(target), frames, seed=seed, progress=progress, objective=objective)
+    report = cost_report(compiled.program, simulate(compiled.program, shown), inputs=shown)
     return CompiledModel(compiled.program, compiled.qgraph, report, compiled.quantization, None)
 
 
