@@ -88,7 +88,7 @@ def _graph(model_or_path: Any, trust_pickle: bool = False) -> Graph:
 
 def _inputs(spec: Inputs, shapes: Mapping[str, tuple[int, ...]], batch: int, seed: int, what: str) -> dict[str, np.ndarray]:
     """Resolve one of the input forms of the module doc to ``{name: [T, B, ...] float32}``."""
-    from snnmap.inputs import DEFAULT_FRAMES, generated_inputs, read_inputs
+    from snnmap.inputs import DEFAULT_FRAMES, checked_arrays, generated_inputs, read_inputs
 
     if spec is None:
         return generated_inputs(shapes, DEFAULT_FRAMES, batch, seed)
@@ -99,23 +99,7 @@ def _inputs(spec: Inputs, shapes: Mapping[str, tuple[int, ...]], batch: int, see
     if isinstance(spec, (str, os.PathLike)):
         return read_inputs(spec, shapes)
     if isinstance(spec, Mapping):
-        missing = sorted(set(shapes) - set(spec))
-        if missing:
-            raise SnnmapError(f"{what} has no array for input(s) {', '.join(missing)}; it holds {', '.join(sorted(spec)) or 'nothing'}")
-        out = {}
-        for name, shape in shapes.items():
-            try:
-                value = np.asarray(spec[name], np.float32)
-            except (TypeError, ValueError):
-                raise SnnmapError(f"{what}: input {name!r} is not numeric; pass arrays of numbers") from None
-            if value.shape[1:] == tuple(shape):
-                value = value[:, None]
-            if value.ndim != len(shape) + 2 or value.shape[2:] != tuple(shape):
-                raise SnnmapError(f"{what}: input {name!r} has shape {list(value.shape)}; expected [T, B, {', '.join(map(str, shape))}]")
-            out[name] = value
-        if len({v.shape[:2] for v in out.values()}) != 1:
-            raise SnnmapError(f"{what}: inputs disagree on [T, B]: {sorted({v.shape[:2] for v in out.values()})}")
-        return out
+        return checked_arrays(spec, shapes, what)
     raise SnnmapError(f"{what} must be None, a frame count, a mapping of arrays, a frames .npz or a dataset folder, not {type(spec).__name__}")
 
 

@@ -56,26 +56,35 @@ def read_inputs(path: str | Path, shapes: Mapping[str, tuple[int, ...]], frames:
         values = _from_frames_file(path)
     else:
         raise SnnmapError(f"{path}: no such file or folder; --input takes {FORMATS}")
+    out = checked_arrays(values, shapes, str(path))
+    out = out if frames is None else {name: value[:frames] for name, value in out.items()}
+    steps = {v.shape[:2] for v in out.values()}
+    if frames is not None and next(iter(steps))[0] < frames:
+        held = next(iter(steps))[0]
+        raise SnnmapError(f"{path}: holds {held} frames, fewer than the {frames} asked for; pass {frames_flag} {held} or fewer")
+    return out
+
+
+def checked_arrays(values: Mapping[str, object], shapes: Mapping[str, tuple[int, ...]], where: str) -> dict[str, np.ndarray]:
+    """``values`` as float32 ``[T, B, *shape]`` per network input (a ``[T, *shape]`` array gets
+    B = 1), every problem a one-line SnnmapError starting with ``where``."""
     missing = set(shapes) - set(values)
     if missing:
-        raise SnnmapError(f"{path}: has no array for input(s) {', '.join(sorted(missing))}; it holds {', '.join(sorted(values)) or 'nothing'}")
+        raise SnnmapError(f"{where}: has no array for input(s) {', '.join(sorted(missing))}; it holds {', '.join(sorted(values)) or 'nothing'}")
     out = {}
     for name, shape in shapes.items():
         try:
             value = np.asarray(values[name], np.float32)
         except (TypeError, ValueError):
-            raise SnnmapError(f"{path}: input {name!r} is not numeric (dtype {np.asarray(values[name]).dtype}); store numbers") from None
+            raise SnnmapError(f"{where}: input {name!r} is not numeric (a {type(values[name]).__name__}); use arrays of numbers") from None
         if value.shape[1:] == tuple(shape):
             value = value[:, None]
         if value.ndim != len(shape) + 2 or value.shape[2:] != tuple(shape):
-            raise SnnmapError(f"{path}: input {name!r} has shape {list(value.shape)}; expected [T, B, {', '.join(map(str, shape))}] or [T, {', '.join(map(str, shape))}]")
-        out[name] = value if frames is None else value[:frames]
+            raise SnnmapError(f"{where}: input {name!r} has shape {list(value.shape)}; expected [T, B, {', '.join(map(str, shape))}] or [T, {', '.join(map(str, shape))}]")
+        out[name] = value
     steps = {v.shape[:2] for v in out.values()}
     if len(steps) != 1:
-        raise SnnmapError(f"{path}: inputs disagree on [T, B]: {sorted(steps)}")
-    if frames is not None and next(iter(steps))[0] < frames:
-        held = next(iter(steps))[0]
-        raise SnnmapError(f"{path}: holds {held} frames, fewer than the {frames} asked for; pass {frames_flag} {held} or fewer")
+        raise SnnmapError(f"{where}: inputs disagree on [T, B]: {sorted(steps)}")
     return out
 
 
