@@ -165,22 +165,28 @@ needs_sinabs = pytest.mark.skipif(__import__("importlib").util.find_spec("sinabs
                                   reason="sinabs is not installed (pip install --no-deps sinabs==3.1.3 pbr)")
 
 
-@needs_sinabs
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_the_image_branch_with_fc1_32_matches_sinabs_spike_for_spike(seed):
+def _against_sinabs(case: dict, seed: int, calibration_shape: tuple[int, int], events_shape: tuple[int, int]):
+    """Compile ``case`` onto speck (calibrated on sparse random events) and run fresh events on
+    snnmap's simulator and on sinabs: (the verdict, sinabs' run)."""
     from snnmap.chips.speck import sinabs_run
     from snnmap.sim import simulate
     from snnmap.verify import compare
 
-    case = _case("lidar-image-branch-fc1-32")
     rng = np.random.default_rng(seed)
-    calibration = {"x": (rng.random((16, 2, *case["input_shape"])) < 0.1).astype(np.float32)}
+    events = lambda shape: {"x": (rng.random((*shape, *case["input_shape"])) < 0.1).astype(np.float32)}  # noqa: E731
+    graph, calibration = speck_graph(case, rng), events(calibration_shape)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", QuantizationWarning)
-        compiled = compile_graph(speck_graph(case, rng), SPECK, calibration)
-    events = {"x": (rng.random((20, 2, *case["input_shape"])) < 0.1).astype(np.float32)}
-    expected = sinabs_run(compiled.qgraph, events)
-    verdict = compare(simulate(compiled.program, events), expected, list(compiled.qgraph.populations), "sinabs")
+        compiled = compile_graph(graph, SPECK, calibration)
+    inputs = events(events_shape)
+    expected = sinabs_run(compiled.qgraph, inputs)
+    return compare(simulate(compiled.program, inputs), expected, list(compiled.qgraph.populations), "sinabs"), expected
+
+
+@needs_sinabs
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_image_branch_with_fc1_32_matches_sinabs_spike_for_spike(seed):
+    verdict, expected = _against_sinabs(_case("lidar-image-branch-fc1-32"), seed, (16, 2), (20, 2))
     assert verdict.exact, verdict.line()
     assert sum(expected.spikes[name].any() for name in expected.spikes) >= 4, {name: int(s.sum()) for name, s in expected.spikes.items()}
 
@@ -189,18 +195,8 @@ def test_the_image_branch_with_fc1_32_matches_sinabs_spike_for_spike(seed):
 @pytest.mark.parametrize("index", range(0, 80, 8))
 def test_random_speck_networks_that_fit_match_sinabs(index):
     """Every tenth random case of the memory file (that sinabs can build and map), compiled and run on both."""
-    from snnmap.chips.speck import sinabs_run
-    from snnmap.sim import simulate
-    from snnmap.verify import compare
-
     case = next(c for c in BUILT[index:] if c["verdict"] == "fit" and max(c["input_shape"][1:]) <= 64)
-    rng = np.random.default_rng(index)
-    calibration = {"x": (rng.random((8, 1, *case["input_shape"])) < 0.1).astype(np.float32)}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", QuantizationWarning)
-        compiled = compile_graph(speck_graph(case, rng), SPECK, calibration)
-    events = {"x": (rng.random((10, 1, *case["input_shape"])) < 0.1).astype(np.float32)}
-    verdict = compare(simulate(compiled.program, events), sinabs_run(compiled.qgraph, events), list(compiled.qgraph.populations), "sinabs")
+    verdict, _ = _against_sinabs(case, index, (8, 1), (10, 1))
     assert verdict.exact, f"{case['name']}: {verdict.line()}"
 
 
