@@ -367,7 +367,7 @@ class Target:
         c, k, n = self.chip, self.core, self.neuron
         chips = f"{c.cores_per_chip} cores/chip x up to {c.max_chips} chip{'s' if c.max_chips != 1 else ''}"
         if self.groups:
-            kinds = "; ".join(f"{g.count} {g.name} ({g.core.neurons_per_core} neurons, "
+            kinds = "; ".join(f"{g.count} {g.name} ({g.core.neurons_per_core:,} neuron{' entries' if g.core.neuron_layout == 'power_of_two' else 's'}, "
                               + " + ".join(f"{m.entries:,} {m.sources}" for m in g.core.weight_memories(n.weight_bits)) + " weights)"
                               for g in self.groups)
             return f"{self.name}: {chips}: {kinds}, {n.weight_bits}-bit weights, {n.state_bits}-bit membrane"

@@ -303,4 +303,4 @@ def test_groups_round_trip_through_the_program_embedding() -> None:
     xylo = load_target("xylo-audio2")
     assert target_from_data(json.loads(json.dumps(target_to_data(xylo))), "embedded") == xylo
     assert [c.neurons_per_core for c in xylo.core_budget(np.arange(2))] == [1000, 8]
-    assert "1 hidden (1000 neurons, 16,000 input + 32,000 local weights); 1 output (8 neurons, 8,000 remote weights)" in xylo.summary()
+    assert "1 hidden (1,000 neurons, 16,000 input + 32,000 local weights); 1 output (8 neurons, 8,000 remote weights)" in xylo.summary()
