@@ -15,10 +15,10 @@ works on the last step's spikes), so the step is pipelined: it lasts as long as 
 with the most work over all its waves, plus the longest route, plus the barrier. Input
 spikes enter the mesh at tile (0, 0) of chip 0.
 
-Everything is vectorised over events with numpy (``np.repeat`` to expand CSR rows,
-``np.bincount`` to accumulate); there is no Python loop per event, neuron or core, except
-under per-event saturation (``accumulation = "saturate_per_event"``), whose result depends
-on the order of the events: there each spiking source's row is added in turn.
+The loops over neurons and events are the numba kernels of :mod:`snnmap.sim.kernels`
+(the neuron update, delivery with its per-core counters, and under per-event saturation,
+``accumulation = "saturate_per_event"``, whose result depends on the order of the events,
+each spiking source's row added in turn); Python runs once per population and step.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import numpy as np
 
 from snnmap.compilers.program import Program
 from snnmap.encoding import check_inputs, quantize_input
-from snnmap.sim.neuron import bound_current, current_finish, current_start, current_step, drive, membrane_step, neuron_step
+from snnmap.sim import kernels
 
 COUNTERS = ("sops", "sops_nonzero", "updates_active", "updates_inactive", "packets", "hops_ew", "hops_ns", "macs", "cycles")
 
@@ -51,10 +51,25 @@ class Trace:
     current: dict[str, np.ndarray] = field(default_factory=dict)  # final synaptic currents ``[B, *shape]`` of CUBA populations
 
 
-def _expand(indptr: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Entry indices of CSR ``rows`` (concatenated) and each row's entry count."""
-    starts, lengths = indptr[rows], indptr[rows + 1] - indptr[rows]
-    return np.arange(int(lengths.sum())) + np.repeat(starts - (np.cumsum(lengths) - lengths), lengths), lengths
+_ROWS = (*kernels.TALLY, "updates_active", "updates_inactive", "macs", "cycles")  # the counters in the engine's order: deliver's first
+_ACTIVE, _INACTIVE, _MACS, _CYCLES = range(len(kernels.TALLY), len(_ROWS))
+
+
+class _Layer:
+    """One population's constants and per-step buffers in the engine."""
+
+    def __init__(self, program: Program, pop, batch: int, cap: int):
+        self.lo, self.hi = pop.offset, pop.offset + pop.size
+        size, cores = self.hi - self.lo, program.cores
+        self.cap, self.readout = cap, pop.kind == "readout"
+        self.core = np.ascontiguousarray(program.core_of[self.lo:self.hi], np.int64)
+        self.per_core = np.bincount(self.core, minlength=cores)[None, :]
+        self.threshold = np.ascontiguousarray(program.threshold[self.lo:self.hi], np.int64)
+        bias, zero = np.ascontiguousarray(program.bias[self.lo:self.hi], np.int64), np.zeros(size, np.int64)
+        self.input_bias, self.membrane_bias = (bias, zero) if program.target.neuron.bias_target == "input" else (zero, bias)
+        self.current, self.spikes = np.empty((batch, size), np.int64), np.empty((batch, size), np.int64)
+        self.active = np.zeros((batch, cores), np.int64)
+        self.events = tuple(np.empty(batch * size, np.int64) for _ in range(3))  # (sample, source, count) of its spikes
 
 
 class _Machine:
@@ -63,6 +78,7 @@ class _Machine:
         self.acc = np.zeros(batch * program.neurons)  # synaptic input per neuron, kept across steps for recurrent synapses
         t = program.target
         spec = t.neuron
+        self.codes = kernels.spec_codes(spec)
         # synaptic delay 1: population spikes accumulate for the next step; per-event saturation replays them in order
         self.acc_next = np.zeros_like(self.acc) if spec.synaptic_delay else self.acc
         self.per_event = spec.accumulation == "saturate_per_event"
@@ -71,27 +87,29 @@ class _Machine:
         outputs = set(program.outputs.values())
         self.caps = {pop.name: spec.spike_cap(pop.name in outputs) for pop in program.populations}
         self.cores = program.cores
-        self.weight = np.ldexp(program.synapse_weight.astype(np.float64), program.synapse_shift)  # what each synapse delivers: w * 2**e
+        i64 = lambda x: np.ascontiguousarray(x, np.int64)  # noqa: E731  (one dtype per kernel argument: one compiled version)
+        self.synapse_indptr, self.synapse_target = i64(program.synapse_indptr), np.ascontiguousarray(program.synapse_target, np.int32)
+        weight = np.ldexp(program.synapse_weight.astype(np.float64), program.synapse_shift)  # what each synapse delivers: w * 2**e
+        narrow = weight.astype(np.float32)  # exact for int16 weights at every stored exponent: half the bytes per synapse
+        self.weight = narrow if np.array_equal(narrow, weight) else weight
+        self.route_indptr, self.route_core = i64(program.route_indptr), i64(program.route_core)
+        self.route_synapses, self.route_nonzero = i64(program.route_synapses), i64(program.route_nonzero)
         # per route entry: the sending core (host for inputs), hops, and the per-hop latency
         route_source = np.repeat(np.arange(program.sources), np.diff(program.route_indptr))
         host = np.zeros(1, np.int32)
         source_core = np.where(route_source < program.neurons, program.core_of[np.minimum(route_source, program.neurons - 1)], -1)
         src_col = np.where(source_core >= 0, program.core_col[np.maximum(source_core, 0)], host)
         src_row = np.where(source_core >= 0, program.core_row[np.maximum(source_core, 0)], host)
-        self.route_sender = source_core
+        self.route_sender = i64(source_core)
         self.route_use = np.zeros(program.route_core.size, np.int64)
-        self.hops_ew = np.abs(program.core_col[program.route_core] - src_col)
-        self.hops_ns = np.abs(program.core_row[program.route_core] - src_row)
+        self.hops_ew = i64(np.abs(program.core_col[program.route_core] - src_col))
+        self.hops_ns = i64(np.abs(program.core_row[program.route_core] - src_row))
         self.route_ns = self.hops_ew * t.timing.hop_east_west_ns + self.hops_ns * t.timing.hop_north_south_ns
         self.ns = {"sop": t.timing.synaptic_op_ns, "update": t.timing.neuron_update_ns, "packet": t.timing.spike_packet_ns}
         tiles = np.unique(np.stack([program.core_row, program.core_col]), axis=1).shape[1]
         self.barrier_ns = t.timing.barrier_ns(tiles)
-        # per population: each neuron's (sample, core) slot, and its neurons per core
-        self.slots, self.per_core = {}, {}
-        for pop in program.populations:
-            core = program.core_of[pop.offset:pop.offset + pop.size]
-            self.slots[pop.name] = np.arange(batch)[:, None] * self.cores + core[None, :]
-            self.per_core[pop.name] = np.bincount(core, minlength=self.cores)[None, :]
+        self.tally = np.zeros((len(kernels.TALLY), batch, self.cores))
+        self.layers = [_Layer(program, pop, batch, self.caps[pop.name]) for pop in program.populations]
         self.dense_macs = []
         for d in program.dense:
             pop = program.population(d.population)
@@ -103,9 +121,9 @@ class _Machine:
         waves = len(p.populations) + 1
         work = np.zeros((waves, B, cores))  # busy ns per wave, sample and core
         route_ns = np.zeros((waves, B))
-        counters = {name: np.zeros((B, cores)) for name in COUNTERS}
-        acc = self.acc
-        used: list[np.ndarray] = []  # route entries that carried a packet this step
+        counters = np.zeros((len(_ROWS), B, cores))
+        acc, tally = self.acc, self.tally
+        sops, packets = tally[kernels.TALLY.index("sops")], tally[kernels.TALLY.index("packets")]
 
         def deliver(wave: int, batch_index: np.ndarray, source: np.ndarray, count: np.ndarray) -> None:
             if source.size == 0:
@@ -113,37 +131,15 @@ class _Machine:
             into = acc if wave == 0 else self.acc_next  # inputs arrive in their own step, population spikes after the delay
             if self.per_event:
                 (self.events_now if wave == 0 else self.events_next).append((batch_index, source, count))
-            else:
-                single = bool(np.all(count == 1))
-                synapse, lengths = _expand(p.synapse_indptr, source)
-                weights = self.weight[synapse] if single else self.weight[synapse] * np.repeat(count, lengths)
-                targets = p.synapse_target[synapse] if B == 1 else p.synapse_target[synapse] + np.repeat(batch_index * N, lengths)
-                np.add(into, np.bincount(targets, weights=weights, minlength=B * N), out=into)
-            route, lengths = _expand(p.route_indptr, source)
-            b, c, k = np.repeat(batch_index, lengths), p.route_core[route], np.repeat(count, lengths)
-            slot = b * cores + c
-            sops = np.bincount(slot, weights=p.route_synapses[route] * k, minlength=B * cores).reshape(B, cores)
-            counters["sops"] += sops
-            counters["sops_nonzero"] += np.bincount(slot, weights=p.route_nonzero[route] * k, minlength=B * cores).reshape(B, cores)
-            sender = self.route_sender[route]
-            from_core = sender >= 0
-            # packets (and their hops) are charged to the sending core; the host's to the receiving core
-            charge = np.where(from_core, b * cores + np.maximum(sender, 0), slot)
-            packets = np.bincount(charge, minlength=B * cores).reshape(B, cores)
-            counters["packets"] += packets
-            counters["hops_ew"] += np.bincount(charge, weights=self.hops_ew[route], minlength=B * cores).reshape(B, cores)
-            counters["hops_ns"] += np.bincount(charge, weights=self.hops_ns[route], minlength=B * cores).reshape(B, cores)
-            used.append(route)
+            kernels.deliver(batch_index, source, count, not self.per_event, self.synapse_indptr, self.synapse_target, self.weight, into, N,
+                            self.route_indptr, self.route_core, self.route_synapses, self.route_nonzero, self.route_sender,
+                            self.hops_ew, self.hops_ns, self.route_ns, tally, counters[:len(kernels.TALLY)], route_ns[wave], self.route_use)
             work[wave] += sops * self.ns["sop"] + packets * self.ns["packet"]
-            if B == 1:
-                route_ns[wave, 0] = max(route_ns[wave, 0], self.route_ns[route].max(initial=0.0))
-            else:
-                np.maximum.at(route_ns[wave], b, self.route_ns[route])
 
         for name, spikes in spike_inputs.items():
             counts = spikes.reshape(B, -1)
             b, local = np.nonzero(counts)
-            deliver(0, b, local + p.input_offsets[name], counts[b, local])
+            deliver(0, b.astype(np.int64), local + p.input_offsets[name], counts[b, local].astype(np.int64))
         dense_current = np.zeros((B, N), np.int64)
         for d, macs in zip(p.dense, self.dense_macs):
             x = dense_inputs[d.input].reshape(B, -1)
@@ -152,73 +148,51 @@ class _Machine:
             offset = p.population(d.population).offset
             shifted = product << d.shift if d.shift >= 0 else product >> -d.shift
             dense_current[:, offset:offset + d.weight.shape[0]] += shifted
-            counters["macs"] += macs
+            counters[_MACS] += macs
             work[0] += macs * self.ns["sop"]
         acc_view = acc.reshape(B, N)
-        spec = p.target.neuron
-        for wave, pop in enumerate(p.populations, start=1):
-            lo, hi = pop.offset, pop.offset + pop.size
-            synaptic = np.rint(acc_view[:, lo:hi]).astype(np.int64)
-            acc_view[:, lo:hi] = 0  # a population's spikes onto itself (recurrent) now accumulate for the next step
-            bias = p.bias[lo:hi]
-            input_bias, membrane_bias = (bias, 0) if spec.bias_target == "input" else (0, bias)
-            current = drive(spec, synaptic + dense_current[:, lo:hi], input_bias)
+        events = self._ordered_events() if self.per_event else None
+        for wave, (pop, layer) in enumerate(zip(p.populations, self.layers), start=1):
+            lo, hi = layer.lo, layer.hi
+            current = layer.current
+            # a population's spikes onto itself (recurrent) accumulate for the next step: the drive clears its input
+            kernels.drive(self.codes, acc_view[:, lo:hi], dense_current[:, lo:hi], layer.input_bias, current)
             if self.per_event:
-                current = state[pop.name, "current"] = self._replay_events(pop, state[pop.name, "current"])
+                current = state[pop.name, "current"]
+                kernels.replay(self.codes, pop.current_decay, *events, self.synapse_indptr, self.synapse_target, self.weight, lo, current)
             elif pop.current_decay is not None:
-                current = state[pop.name, "current"] = current_step(spec, pop.current_decay, state[pop.name, "current"], current)
-            v_before = state[pop.name]
-            if pop.kind == "readout":  # no fire, no reset: the membrane is the output
-                v = membrane_step(spec, pop.decay, v_before, current, membrane_bias)
-                spikes = np.zeros_like(v)
+                kernels.currents(self.codes, pop.current_decay, state[pop.name, "current"], current)
+            v = state[pop.name]
+            layer.active[:] = 0
+            fired = kernels.population_step(self.codes, pop.decay, layer.threshold, layer.membrane_bias, layer.cap, layer.readout, v,
+                                            current, layer.core, lo, layer.spikes, layer.active, *layer.events)
+            if layer.readout:  # no fire, no reset: the membrane is the output
                 out.readout[pop.name][t] = v.reshape(B, *pop.shape)
-            else:
-                v, spikes = neuron_step(spec, pop.decay, p.threshold[lo:hi], v_before, current, membrane_bias, self.caps[pop.name])
-            state[pop.name] = v
-            out.spikes[pop.name][t] = spikes.reshape(B, *pop.shape)
-            active = (current != 0) | (v_before != 0)
-            slot_active = np.bincount(self.slots[pop.name][active], minlength=B * cores).reshape(B, cores)
-            per_core = self.per_core[pop.name]
-            counters["updates_active"] += slot_active
-            counters["updates_inactive"] += per_core - slot_active
-            work[wave] += per_core * self.ns["update"]
-            b, local = np.nonzero(spikes)
-            deliver(wave, b, local + lo, spikes[b, local])
-        if used:
-            self.route_use += np.bincount(np.concatenate(used), minlength=self.route_use.size)
+            out.spikes[pop.name][t] = layer.spikes.reshape(B, *pop.shape)
+            counters[_ACTIVE] += layer.active
+            counters[_INACTIVE] += layer.per_core - layer.active
+            work[wave] += layer.per_core * self.ns["update"]
+            deliver(wave, *(e[:fired] for e in layer.events))
         if self.acc_next is not acc:  # the delayed spikes become the next step's input
             self.acc, self.acc_next = self.acc_next, acc
         self.events_now, self.events_next = self.events_next, []
-        counters["cycles"] = p.target.timing.cycles(1.0) * (work.sum(axis=0))
-        for name in COUNTERS:
-            out.counters[name][t] = counters[name]
+        counters[_CYCLES] = p.target.timing.cycles(1.0) * (work.sum(axis=0))
+        for row, name in enumerate(_ROWS):
+            out.counters[name][t] = counters[row]
         if p.target.neuron.synaptic_delay:  # pipelined: every layer works on the last step's spikes at once
             latency_ns = work.sum(axis=0).max(axis=1) + route_ns.max(axis=0) + self.barrier_ns
         else:
             latency_ns = work.max(axis=2).sum(axis=0) + route_ns.sum(axis=0) + self.barrier_ns
         out.latency_cycles[t] = p.target.timing.cycles(1.0) * latency_ns
 
-
-    def _replay_events(self, pop, i: np.ndarray) -> np.ndarray:
-        """A population's current register under per-event saturation: this step's input
-        events, then last step's population spikes, one source neuron at a time in the
-        spec's order (inputs, whose source ids follow the neurons', first), bounded after each."""
-        p, spec, lo, hi = self.p, self.p.target.neuron, pop.offset, pop.offset + pop.size
-        x = current_start(spec, pop.current_decay, i)
-        if self.events_now:  # the last step's population spikes, then this step's inputs (wave 0)
-            b, source, count = (np.concatenate(parts) for parts in zip(*self.events_now))
-            order = np.lexsort((b, source, source < p.neurons))  # inputs (ids >= neurons) first, then by source id
-            for sample, src, c in zip(b[order], source[order], count[order]):
-                row = slice(p.synapse_indptr[src], p.synapse_indptr[src + 1])
-                targets = p.synapse_target[row]
-                mine = (targets >= lo) & (targets < hi)
-                if not mine.any():
-                    continue
-                delta = np.zeros(pop.size, np.int64)
-                np.add.at(delta, targets[mine] - lo, np.rint(self.weight[row][mine]).astype(np.int64) * int(c))
-                touched = np.unique(targets[mine] - lo)
-                x[sample, touched] = bound_current(spec, x[sample, touched] + delta[touched])
-        return current_finish(spec, pop.current_decay, x)
+    def _ordered_events(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """This step's events under per-event saturation, in the spec's order: the input events
+        (whose source ids follow the neurons') first, then by source id, then by sample."""
+        if not self.events_now:
+            return tuple(np.zeros(0, np.int64) for _ in range(3))
+        b, source, count = (np.concatenate(parts) for parts in zip(*self.events_now))
+        order = np.lexsort((b, source, source < self.p.neurons))
+        return b[order], source[order], count[order]
 
 
 def simulate(program: Program, inputs: Mapping[str, np.ndarray]) -> Trace:

@@ -1,103 +1,48 @@
-"""The integer neuron update in numpy, written from the NeuronSpec text on its own
-(the PyTorch reference has a separate implementation; the conformance vectors and
-``snnmap verify`` hold the two together)."""
+"""The simulator's integer neuron update on plain arrays: the kernels of
+:mod:`snnmap.sim.kernels` (written from the NeuronSpec text on their own; the PyTorch
+reference has a separate implementation, and the conformance vectors and ``snnmap verify``
+hold the two together), shaped for callers outside the engine such as the conformance vectors."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from snnmap.hw_models.neuron import NeuronSpec
+from snnmap.sim import kernels
 
 
-def _round_div(numerator: np.ndarray, power: int, rounding: str) -> np.ndarray:
-    """R(numerator / 2**power) exactly, floor or toward zero."""
-    floor = numerator >> power
-    if rounding == "floor":
-        return floor
-    return np.where((numerator < 0) & (floor << power != numerator), floor + 1, floor)
-
-
-def _leak(spec: NeuronSpec, decay: int, x: np.ndarray) -> np.ndarray:
-    """Step 2 of the spec (the leak) with decay constant ``decay``."""
-    if spec.decay == "multiplicative":
-        return _round_div(x * decay, spec.decay_bits, spec.rounding)
-    if spec.decay == "shift":
-        step = _round_div(x, decay, spec.rounding)
-        return x - np.where((step == 0) & (x != 0), np.sign(x), step)
-    if spec.decay == "linear":
-        return x - np.sign(x) * np.minimum(np.abs(x), decay)
-    return x
-
-
-def _wrap_into(spec: NeuronSpec, lo: int, u: np.ndarray) -> np.ndarray:
-    """u modulo 2**state_bits into [lo, lo + 2**state_bits)."""
-    return ((u - lo) & ((1 << spec.state_bits) - 1)) + lo
-
-
-def _wrap(spec: NeuronSpec, u: np.ndarray) -> np.ndarray:
-    """The two's complement register of the per-term leak step."""
-    return _wrap_into(spec, -(1 << (spec.state_bits - 1)), u)
-
-
-def bound(spec: NeuronSpec, u: np.ndarray) -> np.ndarray:
-    """Step 3's saturation or wrap into the membrane's range."""
-    if spec.overflow == "saturate":
-        return np.clip(u, spec.state_min, spec.state_max)
-    return _wrap_into(spec, spec.state_min, u)
-
-
-def bound_current(spec: NeuronSpec, u: np.ndarray) -> np.ndarray:
-    """Step 1b's saturation or wrap into the current's range."""
-    if spec.current_mode == "saturate":
-        return np.clip(u, spec.current_min, spec.current_max)
-    return _wrap_into(spec, spec.current_min, u)
+def _block(x, like: np.ndarray) -> np.ndarray:
+    """``x`` broadcast to ``like``'s shape as a fresh int64 ``[1, n]`` block."""
+    return np.array(np.broadcast_to(np.asarray(x, np.int64), like.shape), np.int64).reshape(1, -1)
 
 
 def drive(spec: NeuronSpec, synaptic: np.ndarray, input_bias: np.ndarray | int = 0) -> np.ndarray:
-    """Step 1's J: the exact synaptic sum shifted left by input_shift, plus an input bias (unshifted)."""
-    return (synaptic << spec.input_shift) + input_bias
-
-
-def current_start(spec: NeuronSpec, current_decay: int, i: np.ndarray) -> np.ndarray:
-    """Step 1b before the input arrives: the leaked current, or the current itself when the input is added first."""
-    return i if spec.current_update == "add_then_leak" else _leak(spec, current_decay, i)
-
-
-def current_finish(spec: NeuronSpec, current_decay: int, x: np.ndarray) -> np.ndarray:
-    """Step 1b after the input was added to :func:`current_start`: leak it now when the input came first."""
-    return _leak(spec, current_decay, x) if spec.current_update == "add_then_leak" else x
+    """Step 1's J: the exact synaptic sum (below 2**53) shifted left by input_shift, plus an input bias (unshifted)."""
+    synaptic = np.asarray(synaptic)
+    out = np.empty((1, synaptic.size), np.int64)
+    kernels.drive(kernels.spec_codes(spec), synaptic.astype(np.float64).reshape(1, -1), np.zeros((1, synaptic.size), np.int64),
+                  _block(input_bias, synaptic)[0], out)
+    return out.reshape(synaptic.shape)
 
 
 def current_step(spec: NeuronSpec, current_decay: int, i: np.ndarray, current: np.ndarray) -> np.ndarray:
     """Step 1b with exact accumulation: ``bound(leak(i) + J)`` or ``leak(bound(i + J))``; int64 arrays."""
-    return current_finish(spec, current_decay, bound_current(spec, current_start(spec, current_decay, i) + current))
-
-
-def membrane_step(spec: NeuronSpec, decay: int, v: np.ndarray, current: np.ndarray, bias: np.ndarray | int = 0) -> np.ndarray:
-    """Steps 2 and 3: leak, then integrate the drive ``current`` and the membrane ``bias``."""
-    leaked = _leak(spec, decay, v)
-    if spec.membrane_saturation == "once":
-        return bound(spec, leaked + current + bias)
-    increment = bound(spec, bound(spec, _wrap(spec, leaked - v) + current) + bias)
-    return bound(spec, v + increment)
-
-
-def fire(spec: NeuronSpec, threshold: np.ndarray, v: np.ndarray, cap: int) -> tuple[np.ndarray, np.ndarray]:
-    """Steps 4 and 5: at most ``cap`` spikes, then the reset; returns the membrane and the counts."""
-    above = v - threshold
-    fired = above > 0 if spec.threshold_compare == ">" else above >= 0
-    if cap == 1:
-        spikes = fired.astype(np.int64)
-    else:
-        whole = (v - (spec.threshold_compare == ">")) // threshold
-        spikes = np.where(fired, np.minimum(whole, cap), 0)
-    if spec.reset == "zero":
-        return np.where(spikes > 0, 0, v), spikes
-    return v - spikes * threshold, spikes
+    i = np.asarray(i)
+    register, x = _block(i, i), _block(current, i)
+    kernels.currents(kernels.spec_codes(spec), int(current_decay), register, x)
+    return register.reshape(i.shape)
 
 
 def neuron_step(spec: NeuronSpec, decay: int, threshold: np.ndarray, v: np.ndarray, current: np.ndarray,
                 bias: np.ndarray | int = 0, cap: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Leak, integrate, saturate or wrap, fire, reset; int64 arrays. ``bias`` is the membrane
-    bias (bias_target = "membrane"); an input bias is already in ``current``."""
-    return fire(spec, threshold, membrane_step(spec, decay, v, current, bias), spec.max_spikes_per_step if cap is None else cap)
+    """Leak, integrate, saturate or wrap, fire, reset; int64 arrays; returns the membrane and
+    the spike counts. ``bias`` is the membrane bias (bias_target = "membrane"); an input bias is
+    already in ``current``."""
+    v = np.asarray(v)
+    state, spikes, n = _block(v, v), np.empty((1, v.size), np.int64), v.size
+    cap = spec.max_spikes_per_step if cap is None else cap
+    events = np.empty(n, np.int64)
+    kernels.population_step(kernels.spec_codes(spec), int(decay), _block(threshold, v)[0], _block(bias, v)[0], int(cap), False, state,
+                            _block(current, v), np.zeros(n, np.int64), 0, spikes, np.zeros((1, 1), np.int64), events, events.copy(),
+                            events.copy())
+    return state.reshape(v.shape), spikes.reshape(v.shape)
