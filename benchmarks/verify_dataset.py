@@ -80,7 +80,7 @@ def main() -> int:
     print(f"bundled demo LidarSNN on generic-core, {r['sequences']} sequences, {r['frames']:,} frames, {r['workers']} worker{'s' if r['workers'] > 1 else ''} "
           f"({os.cpu_count()} cores): {r['seconds']:.1f} s wall, {r['frames'] / r['seconds']:.1f} frames/s; peak memory: parent "
           f"{r['parent_mib']:.0f} MiB, largest worker {r['worker_mib']:.0f} MiB, at most "
-          f"{(r['parent_mib'] + r['workers'] * r['worker_mib']) / 1024:.2f} GiB resident at once")
+          f"{(r['parent_mib'] + r['workers'] * r['worker_mib']) / 1024:.2f} GiB resident at once  (goals < 60 s, < 2 GB)")
     return 0 if r["exact"] else 1
 
 
