@@ -287,6 +287,7 @@ def compare(program: Program, inputs: Mapping[str, np.ndarray]) -> Comparison:
     from snnmap.reports.cost import cost_report
     from snnmap.sim import simulate
 
+    simulate(program, {name: value[:1] for name, value in inputs.items()})  # warm: the timed run does not pay for loading the kernels
     start = time.perf_counter()
     trace = simulate(program, inputs)
     wall = time.perf_counter() - start
