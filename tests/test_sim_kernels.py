@@ -132,3 +132,17 @@ def test_generic_core_with_a_dense_input_and_cuba_runs_the_same_on_the_kernels(r
     compiled = _compile(Graph(nodes, edges), dataclasses.replace(load_target("generic-core")), inputs)
     assert compiled.program.dense
     assert_same_trace(compiled.program, inputs)
+
+
+def test_the_kernel_cache_stays_out_of_the_installed_package():
+    """numba's default cache sits beside the source: in site-packages, which pip leaves behind on
+    uninstall (and the left-over folder then shadows a later editable install)."""
+    from pathlib import Path
+
+    import numba
+
+    import snnmap
+    import snnmap.sim.kernels  # noqa: F401  (sets the cache folder)
+
+    cache = Path(numba.config.CACHE_DIR).resolve()
+    assert numba.config.CACHE_DIR and Path(snnmap.__file__).resolve().parent not in cache.parents
