@@ -129,10 +129,13 @@ def _wait_for_torch(process: subprocess.Popen) -> None:
 @pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs /proc to see when torch loads")
 @pytest.mark.parametrize("delay", [0.0, 0.3, 1.0])
 def test_sigint_during_compile_exits_130_with_one_line(model_file, tmp_path, delay):
-    """SIGINT as torch starts to load, and a little later (torch import, then compiling)."""
+    """SIGINT as torch starts to load, and a little later (torch import, then compiling). The child
+    starts with SIGINT at its default: run in the background, a shell hands it down ignored, and
+    snnmap keeps an inherited ignore (as nohup expects)."""
     script = Path(sys.executable).with_name("snnmap")
     args = ["compile", str(model_file), "--target", "generic-core", "--calibration-frames", "400", "-o", str(tmp_path / "out")]  # long
-    process = subprocess.Popen([str(script), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    process = subprocess.Popen([str(script), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     _wait_for_torch(process)
     time.sleep(delay)
     process.send_signal(signal.SIGINT)
