@@ -1,6 +1,9 @@
 """The compiler: one explicit list of passes from a float Graph to a Program.
 
-    fold -> lower -> retime -> quantize -> expand synapses -> partition -> place -> build program
+    fold -> lower -> retime -> check leaks -> (check fit) -> quantize -> expand synapses -> partition -> place -> build program
+
+The two checks refuse, before calibration, what the target cannot hold: a leak its neurons
+cannot represent, and (on a target that maps whole layers) layers that fit no core.
 
 Each pass is a plain function; after each one the pipeline checks the value it made
 and, on failure, names the pass and the passes that ran before it.
@@ -22,8 +25,9 @@ from snnmap.compilers.partition import Partition, core_traffic, partition
 from snnmap.compilers.placement import Placement, place
 from snnmap.compilers.program import Program, build_program
 from snnmap.compilers.qgraph import Encoding, QGraph, SpikingGraph
-from snnmap.compilers.quantize import quantization_summary, quantize, retime
+from snnmap.compilers.quantize import check_leaks, quantization_summary, quantize, retime
 from snnmap.compilers.synapses import NeuronIndex, Synapses, build_synapses
+from snnmap.compilers.whole_layers import check_fit
 from snnmap.errors import SnnmapError
 from snnmap.hw_models.neuron import NeuronParams
 from snnmap.hw_models.target import Target
@@ -123,7 +127,7 @@ def compile_graph(graph: Graph, target: Target, calibration: Mapping[str, np.nda
                   objective: Objective = "energy") -> Compiled:
     """Run every pass on ``graph`` for ``target``, calibrating on ``calibration`` ``{input: [T, B, ...]}``,
     partitioning for ``objective`` (see :mod:`snnmap.compilers.objectives`); ``progress`` shows a bar on a terminal."""
-    with tqdm(total=7, desc="compile", disable=None if progress else True, leave=False) as bar:
+    with tqdm(total=9 + target.whole_layers, desc="compile", disable=None if progress else True, leave=False) as bar:
         return _run_passes(graph, target, calibration, seed, bar, objective)
 
 
@@ -148,6 +152,9 @@ def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarr
     folded = run("fold", fold, graph, check=Graph.shapes)
     spiking = run("lower", lower, folded, input_encodings(folded, calibration, target.neuron.max_input_events))
     spiking = run("retime", retime, spiking, target.neuron)
+    run("check leaks", check_leaks, spiking, target.neuron)
+    if target.whole_layers:
+        run("check fit", check_fit, spiking, target)
     float_run = run_float(spiking, calibration, target.neuron)
     qgraph = run("quantize", quantize, spiking, target, calibration, float_run, check=_check_qgraph)
     integer_run = run_reference(qgraph, calibration)

@@ -290,6 +290,15 @@ def _check_exact_accumulation(name: str, projections: list[Projection], spec: Ne
                                 "float64 accumulation (2^53); use narrower weights or split the layer's fan-in")
 
 
+def check_leaks(network: SpikingGraph, spec: NeuronSpec) -> None:
+    """Refuse, before anything is calibrated, a layer whose leak the target cannot represent."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QuantizationWarning)  # moved constants warn once, when quantize sets them
+        for pop in network.populations.values():
+            if pop.kind != "pool":
+                _decay(spec, pop.alpha, pop.name)
+
+
 def quantize(network: SpikingGraph, target: Target, calibration: Mapping[str, np.ndarray], float_run: FloatRun | None = None) -> QGraph:
     """Quantize ``network`` for ``target``, calibrating membrane scales on ``calibration`` inputs ``[T, B, ...]``."""
     spec = target.neuron

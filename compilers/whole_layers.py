@@ -161,6 +161,15 @@ def _unfit(qgraph: QGraph, target: Target, name: str, budgets: list[Core], assig
     return f"layer {name!r} fits no core of {target.name}: {reason}{hint}"
 
 
+def check_fit(network, target: Target) -> None:
+    """Before quantization, on the float network: refuse layers that fit no core, or no
+    assignment, so that the resource verdict comes before any neuron-format refusal. A sparse
+    memory counts no entries here (they depend on the integer weights); the partition checks
+    it again on the quantized network."""
+    shapes_only = dataclasses.replace(network, projections=tuple(dataclasses.replace(p, weight=np.zeros_like(p.weight)) for p in network.projections))
+    map_whole_layers(shapes_only, target)
+
+
 def _refuse_unfit(qgraph: QGraph, target: Target, names: list[str], cost: np.ndarray, budgets: list[Core]) -> None:
     for i, name in enumerate(names):
         if np.all(cost[i] >= _UNFIT):

@@ -141,9 +141,9 @@ def test_a_layer_feeding_three_layers_is_refused_on_speck_two_destinations():
         compile_graph(Graph(nodes, edges), SPECK, {"x": (rng.random((4, 1, 1, 8, 8)) < 0.3).astype(np.float32)})
 
 
-def test_the_papers_network_at_alpha_1_with_sum_pools_reaches_the_fc1_verdict():
-    """The bundled LidarSNN as the IF network Speck can run (alpha 1, its max pools as sum pools,
-    as sinabs requires): the first layer Speck cannot hold is FC1, and the line says how wide it may be."""
+def test_the_papers_network_at_alpha_1_reaches_the_fc1_verdict():
+    """The bundled LidarSNN at alpha 1 (the IF network Speck's neurons compute): the resource
+    check comes before calibration, so the verdict is FC1, and the line says how wide it may be."""
     import dataclasses
     from importlib import resources
 
@@ -151,9 +151,8 @@ def test_the_papers_network_at_alpha_1_with_sum_pools_reaches_the_fc1_verdict():
 
     demo = resources.files("snnmap.demo")
     graph = load_graph(str(demo / "lidar-snn.pt"))
-    speckable = lambda v: (ir.SumPool2d(v.kernel_size, v.stride, v.padding) if isinstance(v, ir.MaxPool2d)  # noqa: E731
-                           else dataclasses.replace(v, alpha=np.ones_like(v.alpha)) if isinstance(v, ir.LIF) else v)
-    graph = Graph({k: speckable(v) for k, v in graph.nodes.items()}, graph.edges, graph.metadata)
+    integrate_and_fire = lambda v: dataclasses.replace(v, alpha=np.ones_like(v.alpha)) if isinstance(v, ir.LIF) else v  # noqa: E731
+    graph = Graph({k: integrate_and_fire(v) for k, v in graph.nodes.items()}, graph.edges, graph.metadata)
     frames = np.load(str(demo / "frames.npz"))
     with warnings.catch_warnings(), pytest.raises(SnnmapError, match=r"layer 'fc1_lif' fits no core of speck: needs 262,144 entries in the 65,536-entry "
                                                                       r".* the widest 'fc1_lif' that fits a core has 32 of its 128 output channels"):

@@ -141,8 +141,9 @@ def test_a_plain_lif_is_refused_where_every_input_passes_a_leaking_current(rng):
 def test_a_conv_is_refused_on_linear_only_neurons(rng):
     f = lambda v: np.asarray(v, np.float32)  # noqa: E731
     nodes = {"x": ir.Input((1, 4, 4)), "conv": ir.Conv2d(rng.standard_normal((2, 1, 3, 3)).astype(np.float32), None, 1, 1),
-             "lif": ir.LIF(f(0.5), f(1.0), f(1.0), alpha_syn=f(0.5)), "y": ir.Output()}
-    graph = Graph(nodes, [Edge("x", "conv"), Edge("conv", "lif"), Edge("lif", "y")])
+             "lif": ir.LIF(f(0.5), f(1.0), f(1.0), alpha_syn=f(0.5)), "flat": ir.Flatten(), "fc": ir.Linear(rng.standard_normal((2, 32)).astype(np.float32)),
+             "out": ir.LIF(f(0.5), f(1.0), f(1.0), alpha_syn=f(0.5)), "y": ir.Output()}
+    graph = Graph(nodes, [Edge("x", "conv"), Edge("conv", "lif"), Edge("lif", "flat"), Edge("flat", "fc"), Edge("fc", "out"), Edge("out", "y")])
     with pytest.raises(SnnmapError, match="layer 'conv' is a convolution; .*Linear"):
         compile_graph(graph, xylo_like_target(), {"x": np.ones((4, 1, 1, 4, 4), np.float32)})
 
