@@ -142,7 +142,7 @@ def test_the_kernel_cache_stays_out_of_the_installed_package():
     import numba
 
     import snnmap
-    import snnmap.sim.kernels  # noqa: F401  (sets the cache folder)
+    import snnmap.jit  # noqa: F401  (sets the cache folder)
 
     cache = Path(numba.config.CACHE_DIR).resolve()
     assert numba.config.CACHE_DIR and Path(snnmap.__file__).resolve().parent not in cache.parents

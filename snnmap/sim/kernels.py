@@ -3,10 +3,7 @@ through the CSR tables with the per-core counters, and per-event saturation's or
 
 Every kernel is compiled on its first call and cached on disk (``cache=True``: later processes
 load it), runs in nopython mode on int64 state and follows the NeuronSpec text step by step,
-scalar by scalar. The cache lives in the user's cache folder (``$XDG_CACHE_HOME`` or
-``~/.cache``, ``snnmap/numba``) unless ``NUMBA_CACHE_DIR`` says otherwise: numba's default,
-beside the source, would write into site-packages, which may be read-only and which pip does
-not clean on uninstall (the left-over folder then shadows a later editable install).
+scalar by scalar (the cache folder: :mod:`snnmap.jit`).
 A spec reaches the kernels as the tuple of ints :func:`spec_codes` builds (numba cannot read
 the dataclass; a tuple is passed by value, so its fields stay in registers); its fields are the
 ``_NAME`` indices below.
@@ -14,27 +11,10 @@ the dataclass; a tuple is passed by value, so its fields stay in registers); its
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
-from numba import config, njit
-
-
-def _user_cache() -> str:
-    """``$XDG_CACHE_HOME/snnmap/numba`` (default ``~/.cache``), or "" where it cannot be made."""
-    folder = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "snnmap" / "numba"
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return ""
-    return str(folder) if os.access(folder, os.W_OK) else ""
-
-
-if not config.CACHE_DIR:  # set before any kernel below is decorated: numba picks its cache locator then
-    config.CACHE_DIR = _user_cache()
 
 from snnmap.hw_models.neuron import NeuronSpec
+from snnmap.jit import njit
 
 # indices into the spec tuple
 _DECAY, _DECAY_BITS, _TOWARD_ZERO, _SATURATE, _STATE_BITS, _STATE_MIN, _STATE_MAX = range(7)
