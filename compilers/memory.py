@@ -12,8 +12,8 @@ import math
 import numpy as np
 
 from snnmap.compilers.qgraph import Projection, QGraph
-from snnmap.compilers.synapses import expand
 from snnmap.hw_models.target import Core, WeightMemory
+from snnmap.reports.counting import projection_fanout
 
 
 def _pow2_bits(n: int) -> int:
@@ -58,10 +58,8 @@ def projection_entries(qgraph: QGraph, p: Projection, layout: str) -> int:
         return c_in << (_pow2_bits(taps) + _pow2_bits(c_out))
     if layout == "kernel" and p.op == "conv2d":
         return int(p.weight.size)
-    if p.op == "linear":
-        return int(p.weight.size if layout != "sparse" else np.count_nonzero(p.weight))
-    _, _, weight = expand(p, qgraph.source_shape(p.src), qgraph.populations[p.dst].shape, np.int16)
-    return int(weight.size if layout != "sparse" else np.count_nonzero(weight))
+    fanout = projection_fanout(p, qgraph.source_shape(p.src), qgraph.populations[p.dst].shape, nonzero=layout == "sparse")
+    return int(fanout.sum())  # the synapses (non-zero ones for "sparse"), from the geometry: nothing is expanded
 
 
 def has_bias(qgraph: QGraph, name: str) -> bool:

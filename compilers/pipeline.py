@@ -168,7 +168,7 @@ def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarr
     layers = {name: sorted({p.layer for p in spiking.into(name)}) for name in spiking.populations}
     metadata = {"layers": layers, "cnn_macs_per_step": cnn_macs(graph, spiking), "calibration_steps": int(next(iter(calibration.values())).shape[0]),
                 "calibration_batch": int(next(iter(calibration.values())).shape[1]), **dict(qgraph.metadata),
-                "partition": {"objective": part.objective, "cores": part.cores, "lower_bound": part.lower_bound, "bound_resource": part.bound_resource,
+                "partition": {"objective": part.objective, "lower_bound": part.lower_bound, "bound_resource": part.bound_resource,
                               "connectivity_cost": part.connectivity_cost}}
     program = run("build program", build_program, qgraph, index, synapses, part, placement, target, metadata, check=_check_program)
     return Compiled(folded, spiking, qgraph, summary, index, synapses, rates, part, placement, program)

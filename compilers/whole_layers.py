@@ -131,9 +131,16 @@ def _reason(qgraph: QGraph, target: Target, name: str, budgets: list[Core], assi
 
 
 def _narrowed(qgraph: QGraph, name: str, width: int) -> QGraph:
-    """``qgraph`` with population ``name`` cut to its first ``width`` output channels (features) and the weights into it."""
+    """``qgraph`` with population ``name`` cut to its first ``width`` output channels (features) and the weights into it
+    (a recurrent projection onto itself also loses the inputs from the cut neurons)."""
     pop = qgraph.populations[name]
-    projections = tuple(dataclasses.replace(p, weight=p.weight[:width]) if p.dst == name and p.op != "sumpool" else p for p in qgraph.projections)
+
+    def cut(p):
+        if p.dst != name or p.op == "sumpool":
+            return p
+        return dataclasses.replace(p, weight=p.weight[:width, :width] if p.src == name else p.weight[:width])
+
+    projections = tuple(cut(p) for p in qgraph.projections)
     populations = {**qgraph.populations, name: dataclasses.replace(pop, shape=(width, *pop.shape[1:]))}
     return dataclasses.replace(qgraph, populations=populations, projections=projections)
 

@@ -108,10 +108,6 @@ class WeightMemory:
     def __post_init__(self) -> None:
         check_fields(self)
 
-    @property
-    def bits(self) -> int:
-        return self.entries * self.entry_bits
-
 
 @dataclass(frozen=True)
 class Core:

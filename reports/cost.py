@@ -75,7 +75,7 @@ Totals (``report.totals``, JSON ``totals``), one line per key: ``key`` [unit]: m
 - ``cores`` [cores]: cores used
 - ``chips`` [chips]: chips used
 - ``objective`` [-]: what the partition optimised: "energy", "cores", "latency" or "whole layers" (None for programs compiled before it was recorded)
-- ``cores_lower_bound`` [cores]: fewest cores any partition needs, max(ceil(neurons / neurons_per_core), ceil(synapse bits / synapse_memory_bits))
+- ``cores_lower_bound`` [cores]: fewest cores any partition needs, max(ceil(neurons / neurons_per_core), ceil(synapse bits / synapse_memory_bits)); on a whole-layer target the cores its mapping rules take
 - ``cores_bound_resource`` [-]: the resource that sets cores_lower_bound
 - ``multicast_cost`` [spikes/step]: sum over source neurons of calibration rate * (destination cores - 1), the partition's connectivity
 - ``busiest_core`` [-]: the core with the most busy cycles over the run (the one that sets a pipelined step)

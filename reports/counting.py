@@ -78,7 +78,8 @@ def projection_fanout(p, src_shape: Shape, dst_shape: Shape, *, nonzero: bool = 
       ``sum over ky, kx of K[c, ky, kx] * hits_y[ky, y] * hits_x[kx, x]`` outputs, with ``hits`` from
       :func:`tap_hits` per axis and ``K[c, ky, kx]`` the number of output channels of ``c``'s group
       (non-zero: whose weight at tap ``(ky, kx)`` is not zero): border-aware, so a corner pixel of
-      a 3x3 convolution with padding 1 reaches 4 positions per output channel.
+      a 3x3 convolution with padding 1 reaches 4 positions per output channel; pixels outside a
+      conv's ``crop`` reach none.
     - sumpool: the same with one output channel per input channel and ``K = 1`` (0 for a zero weight).
 
     Channel or column selections (``src_index``) add up onto the selected source neurons.
@@ -101,8 +102,9 @@ def projection_fanout(p, src_shape: Shape, dst_shape: Shape, *, nonzero: bool = 
         keep = np.broadcast_to(np.asarray(p.weight) != 0, (channels,)) if nonzero else np.ones(channels, bool)
         kernel = np.broadcast_to(keep[:, None, None], (channels, kh, kw))
         dilation = (1, 1)
-    hy = tap_hits(src_shape[1], dst_shape[1], kh, p.stride[0], p.padding[0], dilation[0])
-    hx = tap_hits(src_shape[2], dst_shape[2], kw, p.stride[1], p.padding[1], dilation[1])
+    rows, columns = src_shape[1:] if p.crop is None else p.crop  # a cropped conv reads only the crop
+    hy = np.pad(tap_hits(rows, dst_shape[1], kh, p.stride[0], p.padding[0], dilation[0]), ((0, 0), (0, src_shape[1] - rows)))
+    hx = np.pad(tap_hits(columns, dst_shape[2], kw, p.stride[1], p.padding[1], dilation[1]), ((0, 0), (0, src_shape[2] - columns)))
     selected = np.einsum("cab,ay,bx->cyx", kernel.astype(np.int64), hy, hx)
     fanout = np.zeros(src_shape, np.int64)
     np.add.at(fanout, np.arange(channels) if p.src_index is None else p.src_index, selected)

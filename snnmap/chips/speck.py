@@ -101,10 +101,10 @@ def sinabs_model(qgraph: QGraph):
     spec = qgraph.spec
     if spec.synaptic_current or spec.decay != "none":
         raise SnnmapError("sinabs' Speck model has integrate-and-fire neurons without leak or current; compile for the speck target")
-    (port,) = qgraph.inputs.values() if len(qgraph.inputs) == 1 else (None,)
-    if port is None or port.encoding != "spikes":
-        raise SnnmapError("sinabs' Speck model takes one spike input; this network has " + ", ".join(qgraph.inputs))
-    modules, previous, flat = [], port.name, False
+    ports = list(qgraph.inputs.values())
+    if len(ports) != 1 or ports[0].encoding != "spikes":
+        raise SnnmapError("sinabs' Speck model takes one spike input; this network has " + ", ".join(f"{p.name} ({p.encoding})" for p in ports))
+    modules, previous, flat = [], ports[0].name, False
     for name, pop in qgraph.populations.items():
         into = qgraph.into(name)
         if len(into) != 1 or into[0].src != previous or into[0].delay or into[0].op == "sumpool" or into[0].src_index is not None:
@@ -139,6 +139,7 @@ def sinabs_run(qgraph: QGraph, inputs: dict[str, np.ndarray]) -> IntegerRun:
     import torch
 
     *_, DynapcnnNetwork = _sinabs()
+    model = sinabs_model(qgraph)  # refuses what sinabs' model cannot take before any input is read
     check_inputs(qgraph.inputs, inputs, qgraph.spec.max_input_events)
     (port,) = qgraph.inputs.values()
     events = quantize_input(port, np.asarray(inputs[port.name]), qgraph.spec.max_input_events)
@@ -146,7 +147,7 @@ def sinabs_run(qgraph: QGraph, inputs: dict[str, np.ndarray]) -> IntegerRun:
     names = list(qgraph.populations)
     spikes = {n: np.zeros((steps, batch, *qgraph.populations[n].shape), qgraph.spec.spike_dtype) for n in names}
     membrane = {n: np.zeros((batch, *qgraph.populations[n].shape), np.int64) for n in names}
-    network = DynapcnnNetwork(sinabs_model(qgraph), input_shape=port.shape, discretize=False)
+    network = DynapcnnNetwork(model, input_shape=port.shape, discretize=False)
     chip_layers = [network.dynapcnn_layers[i] for i in sorted(network.dynapcnn_layers)]
     for b in range(batch):
         recorded: dict[int, torch.Tensor] = {}
