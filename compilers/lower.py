@@ -113,11 +113,15 @@ class _Lowering:
             node = ir.LIF(node.alpha, node.gain, np.full((), np.inf, np.float32), alpha_syn=node.alpha_syn)
         if not np.all(node.v_reset == 0):
             raise LoweringError(f"{kind} {name!r} resets to {node.v_reset}; hardware targets reset to 0")
-        alphas, current_alphas = np.unique(node.alpha), np.unique(node.alpha_syn)
-        if alphas.size != 1 or current_alphas.size != 1:
+        alphas = np.unique(node.alpha)
+        per_current = [node.alpha_syn] if node.currents == 1 else list(node.alpha_syn)  # [C] holds one decay per current
+        current_alphas = [np.unique(a) for a in per_current]
+        if alphas.size != 1 or any(a.size != 1 for a in current_alphas):
             raise LoweringError(f"{kind} {name!r} has per-neuron {'alpha' if alphas.size != 1 else 'alpha_syn'}; targets take one decay per layer")
-        if not 0 <= current_alphas[0] <= 1:
-            raise LoweringError(f"{kind} {name!r} has a current decay alpha_syn {current_alphas[0]:g} outside [0, 1]")
+        current_alphas = [float(a[0]) for a in current_alphas]
+        for a in current_alphas:
+            if not 0 <= a <= 1:
+                raise LoweringError(f"{kind} {name!r} has a current decay alpha_syn {a:g} outside [0, 1]")
         for field in ("gain", "v_threshold"):
             per_channel = _full(getattr(node, field), shape).reshape(shape[0], -1)
             if np.any(per_channel != per_channel[:, :1]):
@@ -125,28 +129,36 @@ class _Lowering:
         if np.any(node.gain < 0) or np.any(node.v_threshold <= 0) or not np.all(np.isfinite(node.alpha)) or (np.isinf(node.v_threshold).any() and not readout):
             raise LoweringError(f"{kind} {name!r} needs gain >= 0, v_threshold > 0 and a finite alpha")
         bias = np.zeros(shape)
-        for src in self.graph.inputs_of(name)[0]:
-            op = self.graph.nodes[src]
-            if not isinstance(op, WEIGHT_OPS):
-                raise LoweringError(f"{kind} {name!r} is fed by {self._describe(src)}; a LIF must follow Conv2d, Linear, SumPool2d or AvgPool2d")
-            if self.shapes[src] != shape:
-                raise LoweringError(f"{kind} {name!r} has shape {shape} but its input {src!r} has {self.shapes[src]}")
-            bias += self._weight_op(src, op, name)
+        for port, sources in self.graph.port_sources(name).items():
+            for src in sources:
+                op = self.graph.nodes[src]
+                if not isinstance(op, WEIGHT_OPS):
+                    raise LoweringError(f"{kind} {name!r} is fed by {self._describe(src)}; a LIF must follow Conv2d, Linear, SumPool2d or AvgPool2d")
+                if self.shapes[src] != shape:
+                    raise LoweringError(f"{kind} {name!r} has shape {shape} but its input {src!r} has {self.shapes[src]}")
+                bias += self._current_bias(src, self._weight_op(src, op, name, port), port)
         self.populations[name] = Population(name, shape, "readout" if readout else "lif", float(alphas[0]), _full(node.gain, shape),
-                                            _full(node.v_threshold, shape), bias, float(current_alphas[0]))
+                                            _full(node.v_threshold, shape), bias, current_alphas[0], tuple(current_alphas[1:]))
         self._add_source(name)
-        self.recurrent += [(src, name) for src in self.graph.delayed_inputs_of(name)]
+        self.recurrent += [(src, name, port) for port, sources in self.graph.port_sources(name, delayed=True).items() for src in sources]
+
+    def _current_bias(self, layer: str, bias: np.ndarray, current: int) -> np.ndarray:
+        """A weight layer's bias, which a population takes on its first current only."""
+        if current and np.any(bias):
+            raise LoweringError(f"{self._describe(layer)} has a bias and feeds synaptic current {current}; a bias enters current 0 only, "
+                                "so move it to a layer on port 0 (or drop it)")
+        return bias
 
     def _recurrent_edges(self) -> None:
         """Delayed projections, once every population exists: a Linear or Conv2d on spikes of
         the same or a later population (feedback), closing a cycle."""
         order = {name: i for i, name in enumerate(self.populations)}
-        for src, name in self.recurrent:
+        for src, name, port in self.recurrent:
             op = self.graph.nodes[src]
             if not isinstance(op, (ir.Conv2d, ir.Linear)):
                 raise LoweringError(f"recurrent edge {src} -> {name}: a delayed input must be a Linear or Conv2d on spikes, not {self._describe(src)}")
             first = len(self.projections)
-            self.populations[name].bias[...] += self._weight_op(src, op, name)
+            self.populations[name].bias[...] += self._current_bias(src, self._weight_op(src, op, name, port), port)
             added = self.projections[first:]
             early = [p.src for p in added if order.get(p.src, -1) < order[name]]
             if early:
@@ -165,20 +177,23 @@ class _Lowering:
         self.populations[name] = Population(name, shape, "pool", 0.0, ones, ones, np.zeros(shape))
         self._add_source(name)
 
-    def _weight_op(self, name: str, op: ir.Node, dst: str) -> np.ndarray:
-        """Add the projections of weight layer ``name`` into ``dst``; return its bias broadcast to dst."""
+    def _weight_op(self, name: str, op: ir.Node, dst: str, current: int = 0) -> np.ndarray:
+        """Add the projections of weight layer ``name`` into synaptic current ``current`` of ``dst``;
+        return its bias broadcast to dst."""
         (src,) = self._single_source(name)
         shape = self.shapes[dst]
+        first = len(self.projections)
         if isinstance(op, ir.AvgPool2d):
             if not op.count_include_pad and any(op.padding):
                 raise LoweringError(f"AvgPool2d {name!r} with count_include_pad=False and padding divides unevenly at borders; use count_include_pad=True")
             self._weight_op_from(name, op, src, dst, 1.0 / float(np.prod(op.kernel_size)))
-            return np.zeros(shape)
-        if isinstance(op, ir.SumPool2d):
+        elif isinstance(op, ir.SumPool2d):
             self._weight_op_from(name, op, src, dst, 1.0)
-            return np.zeros(shape)
-        self._weight_op_from(name, op, src, dst, None)
-        if op.bias is None:
+        else:
+            self._weight_op_from(name, op, src, dst, None)
+        if current:
+            self.projections[first:] = [dataclasses.replace(p, current=current) for p in self.projections[first:]]
+        if isinstance(op, (ir.AvgPool2d, ir.SumPool2d)) or op.bias is None:
             return np.zeros(shape)
         return _full(op.bias.reshape((-1,) + (1,) * (len(shape) - 1)), shape)
 

@@ -8,7 +8,9 @@ report both count with these functions, so a fit verdict and a memory figure can
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 
+import networkx as nx
 import numpy as np
 
 from snnmap.compilers.qgraph import Projection, QGraph
@@ -87,3 +89,24 @@ def memory_for(core: Core, weight_bits: int, kind: str) -> int | None:
 def describe(memory: WeightMemory) -> str:
     """E.g. 'the 32,000-entry sparse memory for local sources'."""
     return f"the {memory.entries:,}-entry {memory.layout.replace('_', ' ')} memory for {memory.sources} sources"
+
+
+def shared_shifts(qgraph: QGraph, core_of: np.ndarray, offsets: Mapping[str, int], budgets: Sequence[Core]) -> dict[str, int]:
+    """Under ``weight_exponent = "memory"``: the stored weight exponent of every spike-driven
+    projection, the largest of those stored in the same weight memory (on each core that holds
+    some of its targets, the memory that takes its source kind), so that each memory holds one
+    exponent; projections linked through memories they share (a layer split over cores) share it too."""
+    spikes = [p for p in qgraph.projections if not (p.src in qgraph.inputs and qgraph.inputs[p.src].encoding == "dense")]
+    cores_of = {name: np.unique(core_of[offsets[name]:offsets[name] + pop.size]) for name, pop in qgraph.populations.items()}
+    local = {int(c): {name for name, cores in cores_of.items() if c in cores} for c in np.unique(core_of)}
+    links = nx.Graph()
+    for p in spikes:
+        links.add_node(p.name)
+        for core in cores_of[p.dst].tolist():
+            links.add_edge(p.name, ("memory", core, memory_for(budgets[core], qgraph.spec.weight_bits, source_kind(qgraph, p, local[core]))))
+    shifts = {p.name: p.shift for p in spikes}
+    out = {}
+    for group in nx.connected_components(links):
+        names = [n for n in group if n in shifts]
+        out.update(dict.fromkeys(names, max(shifts[n] for n in names)))
+    return out

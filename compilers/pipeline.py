@@ -1,9 +1,13 @@
 """The compiler: one explicit list of passes from a float Graph to a Program.
 
-    fold -> lower -> retime -> check leaks -> (check fit) -> quantize -> expand synapses -> partition -> place -> build program
+    fold -> lower -> retime -> check leaks -> (check fit) -> quantize -> expand synapses -> partition
+         -> (share weight exponents -> quantize -> expand synapses) -> place -> build program
 
 The two checks refuse, before calibration, what the target cannot hold: a leak its neurons
-cannot represent, and (on a target that maps whole layers) layers that fit no core.
+cannot represent, and (on a target that maps whole layers) layers that fit no core. Where a
+target's weight memories each hold one exponent (``weight_exponent = "memory"``, Xylo), the
+partition says which projections share a memory, and they are quantized again with its
+exponent (weights only shrink, so the partition still holds).
 
 Each pass is a plain function; after each one the pipeline checks the value it made
 and, on failure, names the pass and the passes that ran before it.
@@ -20,6 +24,7 @@ from tqdm.auto import tqdm
 
 from snnmap.compilers.fold import fold
 from snnmap.compilers.lower import lower
+from snnmap.compilers.memory import shared_shifts
 from snnmap.compilers.objectives import Objective
 from snnmap.compilers.partition import Partition, core_traffic, partition
 from snnmap.compilers.placement import Placement, place
@@ -107,8 +112,8 @@ def _check_qgraph(q: QGraph) -> None:
             spec.check_params(NeuronParams(pop.decay, int(threshold), int(bias)))
         if np.any(pop.threshold % spec.threshold_step) or not spec.bias_representable(pop.bias):
             raise PassError(f"population {pop.name!r} has a threshold or bias the target's mantissa and exponent formats cannot hold")
-        if pop.current_decay is not None:
-            spec.check_current_decay(pop.current_decay)
+        for decay in pop.current_decays:
+            spec.check_current_decay(decay)
 
 
 def _check_partition(part: Partition, target: Target) -> None:
@@ -127,7 +132,7 @@ def compile_graph(graph: Graph, target: Target, calibration: Mapping[str, np.nda
                   objective: Objective = "energy") -> Compiled:
     """Run every pass on ``graph`` for ``target``, calibrating on ``calibration`` ``{input: [T, B, ...]}``,
     partitioning for ``objective`` (see :mod:`snnmap.compilers.objectives`); ``progress`` shows a bar on a terminal."""
-    with tqdm(total=9 + target.whole_layers, desc="compile", disable=None if progress else True, leave=False) as bar:
+    with tqdm(total=9 + target.whole_layers + 3 * (target.neuron.weight_exponent == "memory"), desc="compile", disable=None if progress else True, leave=False) as bar:
         return _run_passes(graph, target, calibration, seed, bar, objective)
 
 
@@ -163,6 +168,15 @@ def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarr
     synapses = run("expand synapses", build_synapses, qgraph, index)
     rates = source_rates(index, qgraph, integer_run, calibration)
     part = run("partition", partition, qgraph, index, synapses, target, rates, objective, check=lambda p: _check_partition(p, target))
+    if target.neuron.weight_exponent == "memory":  # each weight memory holds one exponent: the largest its projections need
+        slots = np.arange(part.cores) if part.core_slot is None else part.core_slot
+        shifts = run("share weight exponents", shared_shifts, qgraph, part.core_of, index.offsets, target.core_budget(slots))
+        if any(shifts[p.name] != p.shift for p in qgraph.projections if p.name in shifts):
+            qgraph = run("quantize", quantize, spiking, target, calibration, float_run, shifts, check=_check_qgraph)
+            integer_run = run_reference(qgraph, calibration)
+            summary = quantization_summary(spiking, qgraph, calibration, float_run, integer_run)
+            synapses = run("expand synapses", build_synapses, qgraph, index)
+            rates = source_rates(index, qgraph, integer_run, calibration)
     hop_costs = (target.energy.hop_east_west_pj, target.energy.hop_north_south_pj)
     placement = run("place", place, core_traffic(part, index, rates), target.chip, seed=seed, hop_costs=hop_costs, slots=part.core_slot)
     layers = {name: sorted({p.layer for p in spiking.into(name)}) for name in spiking.populations}

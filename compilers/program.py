@@ -42,6 +42,12 @@ class PopulationEntry(Shaped):
     alpha: float
     gain: float
     current_decay: int | None = None  # CUBA layers: the synaptic current's decay constant
+    extra_current_decays: tuple[int, ...] = ()  # those of currents 1, 2, ... of a neuron with several
+
+    @property
+    def current_decays(self) -> tuple[int, ...]:
+        """Every synaptic current's decay constant, current 0 first; () without a current state."""
+        return () if self.current_decay is None else (self.current_decay, *self.extra_current_decays)
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,6 +88,12 @@ class Program:
     core_col: np.ndarray  # int32 [cores], tile column on the global mesh (chips side by side)
     core_slot: np.ndarray  # int32 [cores], core within its tile
     metadata: dict[str, Any] = field(default_factory=dict)
+    synapse_current: np.ndarray | None = None  # int8 [nnz], the synaptic current of its target (None: current 0 everywhere)
+
+    @property
+    def currents(self) -> int:
+        """The most synaptic currents any population's neurons have."""
+        return max((1 + len(p.extra_current_decays) for p in self.populations), default=1)
 
     @property
     def cores(self) -> int:
@@ -109,7 +121,8 @@ def build_program(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, partit
     """Assemble the Program from the compiler passes' results."""
     entries, thresholds, biases = [], [], []
     for name, pop in qgraph.populations.items():
-        entries.append(PopulationEntry(name, pop.shape, pop.kind, index.offsets[name], pop.decay, pop.alpha, pop.gain, pop.current_decay))
+        entries.append(PopulationEntry(name, pop.shape, pop.kind, index.offsets[name], pop.decay, pop.alpha, pop.gain, pop.current_decay,
+                                       pop.extra_current_decays))
         thresholds.append(np.broadcast_to(pop.threshold, pop.shape).ravel())
         biases.append(np.broadcast_to(pop.bias, pop.shape).ravel())
     dense = tuple(DenseEntry(p.name, p.src, p.dst, p.weight.astype(np.int64), p.src_index, p.shift)
@@ -125,7 +138,7 @@ def build_program(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, partit
         route_nonzero=partition.route_nonzero, dense=dense,
         core_chip=np.asarray(placement.chip, np.int32), core_row=np.asarray(placement.tile_row, np.int32),
         core_col=np.asarray(placement.global_col, np.int32), core_slot=np.asarray(placement.slot, np.int32),
-        metadata={"snnmap_version": __version__, **(metadata or {})},
+        metadata={"snnmap_version": __version__, **(metadata or {})}, synapse_current=synapses.current,
     )
 
 
@@ -136,6 +149,8 @@ _ARRAYS = ("threshold", "bias", "core_of", "synapse_indptr", "synapse_target", "
 def save_program(program: Program, outdir: str | os.PathLike) -> Path:
     """Write ``OUTDIR/program.json`` and ``OUTDIR/program.npz`` atomically; return the json path."""
     arrays = {name: getattr(program, name) for name in _ARRAYS}
+    if program.synapse_current is not None:
+        arrays["synapse_current"] = program.synapse_current
     dense_docs = []
     for i, d in enumerate(program.dense):
         arrays[f"dense{i}/weight"] = d.weight
@@ -173,9 +188,10 @@ def load_program(path: str | os.PathLike) -> Program:
             target=target_from_data(document["target"], f"{path} (embedded target)"),
             inputs=tuple(InputPort(**{**p, "shape": tuple(p["shape"])}) for p in document["inputs"]),
             input_offsets=document["input_offsets"],
-            populations=tuple(PopulationEntry(**{**p, "shape": tuple(p["shape"])}) for p in document["populations"]),
+            populations=tuple(PopulationEntry(**{**p, "shape": tuple(p["shape"]), "extra_current_decays": tuple(p.get("extra_current_decays", ()))})
+                              for p in document["populations"]),
             outputs=document["outputs"], neurons=document["neurons"], sources=document["sources"],
-            dense=dense, metadata=document["metadata"], **{name: arrays[name] for name in _ARRAYS})
+            dense=dense, metadata=document["metadata"], synapse_current=arrays.get("synapse_current"), **{name: arrays[name] for name in _ARRAYS})
     except (KeyError, TypeError) as exc:
         raise SnnmapError(f"{path}: malformed program ({type(exc).__name__}: {exc}); compile it again") from None
     if program.synapse_indptr.size != program.sources + 1 or program.threshold.size != program.neurons:

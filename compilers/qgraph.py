@@ -79,6 +79,7 @@ class Projection:
     shift: int = 0
     delay: int = 0
     crop: tuple[int, int] | None = None  # conv2d: it reads only the top-left crop of its source map
+    current: int = 0  # which synaptic current of ``dst`` it feeds (0 unless dst has several)
 
     def with_weight(self, weight: np.ndarray, shift: int) -> Projection:
         return dataclasses.replace(self, weight=weight, shift=shift)
@@ -92,6 +93,9 @@ class Population(Shaped):
     ``kind`` is "lif", "pool" (a max pool on spikes: unit weights, threshold 1, no
     memory) or "readout" (an LI: never fires, threshold +inf; its membrane is the output).
     Arrays broadcast to ``shape``; ``bias`` is added to J before the gain.
+    ``extra_alpha_syn`` are the decays of currents 1, 2, ... of a neuron with several
+    synaptic currents (Xylo's two): ``I_k = alpha_syn_k*I_k + J_k``, ``V = alpha*V + gain*sum_k I_k``,
+    J_k the projections with ``current == k`` (the bias joins J_0).
     """
 
     name: str
@@ -102,6 +106,17 @@ class Population(Shaped):
     v_threshold: np.ndarray
     bias: np.ndarray
     alpha_syn: float = 0.0
+    extra_alpha_syn: tuple[float, ...] = ()
+
+    @property
+    def current_alphas(self) -> tuple[float, ...]:
+        """The decay of every synaptic current, current 0 first."""
+        return (self.alpha_syn, *self.extra_alpha_syn)
+
+    @property
+    def currents(self) -> int:
+        """How many synaptic currents a neuron has (the drives J_k its projections feed)."""
+        return 1 + len(self.extra_alpha_syn)
 
 
 class _Network:
@@ -133,7 +148,8 @@ class SpikingGraph(_Network):
 class QPopulation(Shaped):
     """Integer neurons per the target's NeuronSpec; ``scale`` is integer membrane units per
     float unit (per output channel where the target allows it); ``current_decay`` is the
-    CUBA current's decay constant, None for a layer without a current state."""
+    CUBA current's decay constant, None for a layer without a current state;
+    ``extra_current_decays`` those of currents 1, 2, ... (a neuron with several currents)."""
 
     name: str
     shape: Shape
@@ -146,6 +162,17 @@ class QPopulation(Shaped):
     gain: float
     current_decay: int | None = None
     alpha_syn: float = 0.0
+    extra_current_decays: tuple[int, ...] = ()
+
+    @property
+    def current_decays(self) -> tuple[int, ...]:
+        """The decay constant of every synaptic current, current 0 first; () without a current state."""
+        return () if self.current_decay is None else (self.current_decay, *self.extra_current_decays)
+
+    @property
+    def currents(self) -> int:
+        """How many synaptic currents a neuron has (the drives J_k its projections feed)."""
+        return 1 + len(self.extra_current_decays)
 
 
 @dataclass(frozen=True, eq=False)
@@ -178,7 +205,8 @@ def save_qgraph(qgraph: QGraph, path) -> None:
         for key in ("threshold", "bias", "scale"):
             arrays[f"pop/{name}/{key}"] = getattr(pop, key)
         populations.append({"name": name, "shape": list(pop.shape), "kind": pop.kind, "decay": pop.decay, "alpha": pop.alpha, "gain": pop.gain,
-                            "current_decay": pop.current_decay, "alpha_syn": pop.alpha_syn})
+                            "current_decay": pop.current_decay, "alpha_syn": pop.alpha_syn,
+                            **({"extra_current_decays": list(pop.extra_current_decays)} if pop.extra_current_decays else {})})
     projections = []
     for i, p in enumerate(qgraph.projections):
         doc = {f.name: getattr(p, f.name) for f in dataclasses.fields(p) if f.name not in _PROJECTION_ARRAYS}
@@ -201,7 +229,7 @@ def load_qgraph(path) -> QGraph:
         populations = {
             d["name"]: QPopulation(d["name"], tuple(d["shape"]), d["kind"], d["decay"], arrays[f"pop/{d['name']}/threshold"],
                                    arrays[f"pop/{d['name']}/bias"], arrays[f"pop/{d['name']}/scale"], d["alpha"], d["gain"],
-                                   d.get("current_decay"), d.get("alpha_syn", 0.0))
+                                   d.get("current_decay"), d.get("alpha_syn", 0.0), tuple(d.get("extra_current_decays", ())))
             for d in document["populations"]}
         projections = tuple(
             Projection(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()},

@@ -100,25 +100,26 @@ def _decay(spec: NeuronSpec, alpha: float, name: str, current: bool = False) -> 
     return kept
 
 
-def _current_decay(spec: NeuronSpec, pop: Population) -> int | None:
-    """The CUBA current's decay constant; None when the layer has no current memory. On a
+def _current_decays(spec: NeuronSpec, pop: Population) -> tuple[int, ...]:
+    """The decay constant of each synaptic current; () when the layer has no current memory. On a
     target whose neurons always have one, a plain layer gets a current that forgets each step."""
-    if not pop.alpha_syn and not spec.current_required:
-        return None
+    alphas = pop.current_alphas
+    if not any(alphas) and len(alphas) == 1 and not spec.current_required:
+        return ()
     if not spec.synaptic_current:
-        raise QuantizationError(f"LIF {pop.name!r} has a synaptic current (alpha_syn {pop.alpha_syn:g}) but the target's neurons have none; "
+        raise QuantizationError(f"LIF {pop.name!r} has a synaptic current (alpha_syn {max(alphas):g}) but the target's neurons have none; "
                                 "use a target with neuron.synaptic_current = true")
-    if not pop.alpha_syn and spec.current_update == "add_then_leak":
+    if not all(alphas) and spec.current_update == "add_then_leak":
         raise QuantizationError(f"{'max pool' if pop.kind == 'pool' else 'LIF'} {pop.name!r} has no synaptic current, but the target's neurons "
                                 "leak every input through a current before it reaches the membrane; train the layer with a synaptic "
                                 "current (a CUBA LIF: snnTorch Synaptic, NIR CubaLIF, alpha_syn > 0)")
-    return _decay(spec, pop.alpha_syn, f"{pop.name} (current)", current=True)
+    return tuple(_decay(spec, a, f"{pop.name} (current {k})" if k else f"{pop.name} (current)", current=True) for k, a in enumerate(alphas))
 
 
-def _current_gain(spec: NeuronSpec, pop: Population) -> float:
-    """Factor on the weights that keeps the current register at M g I: 1/alpha_syn when the
+def _current_gain(spec: NeuronSpec, alpha_syn: float) -> float:
+    """Factor on the weights that keeps a current register at M g I: 1/alpha_syn when the
     register leaks the step's input before the membrane reads it (add_then_leak), else 1."""
-    return 1.0 / pop.alpha_syn if spec.current_update == "add_then_leak" and pop.alpha_syn else 1.0
+    return 1.0 / alpha_syn if spec.current_update == "add_then_leak" and alpha_syn else 1.0
 
 
 def retime(network: SpikingGraph, spec: NeuronSpec) -> SpikingGraph:
@@ -143,6 +144,17 @@ def _check_per_event(network: SpikingGraph, spec: NeuronSpec) -> None:
                                     "fully connected (Linear) weights only; flatten the input and use Linear layers")
 
 
+def _check_currents(network: SpikingGraph, spec: NeuronSpec) -> None:
+    """Refuse a layer with more synaptic currents than the target's neurons have."""
+    outputs = set(network.outputs.values())
+    for pop in network.populations.values():
+        limit = spec.current_limit(pop.name in outputs)
+        if pop.currents > limit:
+            where = "output neurons" if pop.name in outputs and spec.output_synaptic_currents else "neurons"
+            raise QuantizationError(f"LIF {pop.name!r} has {pop.currents} synaptic currents, the target's {where} have {limit}; "
+                                    f"feed its inputs into {limit} current{'s' if limit > 1 else ''} (LIF currents = {limit})")
+
+
 def _dense_port(port: InputPort, values: np.ndarray) -> InputPort:
     if port.encoding == "spikes":
         return port
@@ -153,17 +165,20 @@ def _dense_port(port: InputPort, values: np.ndarray) -> InputPort:
 
 
 def _quantize_population(pop: Population, projections: list[Projection], spec: NeuronSpec, peak: np.ndarray,
-                         ports: Mapping[str, InputPort]) -> tuple[QPopulation, list[Projection]]:
+                         ports: Mapping[str, InputPort], floors: Mapping[str, int]) -> tuple[QPopulation, list[Projection]]:
     shape, channels = pop.shape, pop.shape[0]
     _check_exact_accumulation(pop.name, projections, spec)
     if pop.kind == "pool":
         return _or_neurons(pop, projections, spec)
-    gain = _per_channel(pop.gain, shape) * _current_gain(spec, pop)
+    alphas = pop.current_alphas
+    base = _per_channel(pop.gain, shape)
+    gain = base * _current_gain(spec, alphas[0])  # the units of current 0, which the bias joins
+    units = {p.name: base * _current_gain(spec, alphas[p.current]) for p in projections}  # per projection, its current's
     threshold = _per_channel(pop.v_threshold, shape)
-    drive = gain * np.max([_weight_extent(p, channels) for p in projections], axis=0)
+    drive = np.max([units[p.name] * _weight_extent(p, channels) for p in projections], axis=0)
     bias = gain * _per_channel(pop.bias, shape) * _membrane_bias_gain(spec, pop)
     readout = pop.kind == "readout"  # never fires: its threshold (+inf) bounds nothing, its peak bounds the scale
-    peak = peak * _current_gain(spec, pop)  # an add-then-leak register holds I / alpha_syn before its leak
+    peak = peak * max(_current_gain(spec, a) for a in alphas)  # an add-then-leak register holds I / alpha_syn before its leak
     reach = peak if readout else np.maximum(peak, threshold)
     room = HEADROOM * spec.state_max / np.where(reach > 0, reach, 1.0)
     if not readout:
@@ -186,8 +201,12 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
         scale = np.where(live, np.minimum(spec.weight_max * 2.0**exponent / np.where(live, drive, 1), room), room)
     quantized = []
     for p in projections:
-        own = _own_exponent(p, exponent, scale * gain, channels, spec) if spec.weight_exponent == "projection" else exponent
-        factor = scale * gain / 2.0**own
+        source = ports.get(p.src)
+        below = spec.input_shift + (source.scale_exponent if source is not None and source.encoding == "dense" else 0)  # own - shift
+        own = exponent if spec.weight_exponent == "population" else _own_exponent(p, exponent, scale * units[p.name], channels, spec)
+        if p.name in floors:  # the exponent its weight memory shares
+            own = max(own, floors[p.name] + below)
+        factor = scale * units[p.name] / 2.0**own
         if p.op == "sumpool":
             weight = np.rint(float(p.weight) * factor)
             if np.unique(weight).size != 1:
@@ -197,21 +216,25 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
             weight = np.rint(p.weight * _channel_column(factor, p.weight.shape))
         weight = np.clip(weight, spec.weight_min, spec.weight_max)
         if live.any() and not weight.any():
-            raise QuantizationError(_all_zeros(p, pop, spec, ports.get(p.src)))
-        source = ports.get(p.src)
-        shift = own - spec.input_shift - (source.scale_exponent if source is not None and source.encoding == "dense" else 0)
-        quantized.append(p.with_weight(weight, shift))
+            raise QuantizationError(_all_zeros(p, pop, spec, source, shared=p.name in floors))
+        quantized.append(p.with_weight(weight, own - below))
     column = lambda v: np.broadcast_to(_channel_column(v, shape), shape).copy()  # noqa: E731
     strict = 1 if spec.threshold_compare == ">" else 0  # V >= theta  <=>  v > round(M theta) - 1 on integers
     step = spec.threshold_step  # thresholds are mantissas << threshold_shift
     mantissa = np.clip(np.rint((scale * threshold - strict) / step), 1, spec.threshold_max // step)
     q_threshold = np.full(channels, spec.threshold_max, np.int64) if readout else (mantissa * step).astype(np.int64)
-    bias_units = pop.bias * pop.gain * _current_gain(spec, pop) * _membrane_bias_gain(spec, pop)
+    bias_units = pop.bias * pop.gain * _current_gain(spec, alphas[0]) * _membrane_bias_gain(spec, pop)
     q_bias = spec.round_bias(np.clip(np.rint(np.broadcast_to(bias_units, shape) * np.broadcast_to(_channel_column(scale, shape), shape)),
                                      spec.bias_min, spec.bias_max))
     qpop = QPopulation(pop.name, shape, pop.kind, _decay(spec, pop.alpha, pop.name), column(q_threshold), q_bias.astype(np.int64),
-                       column(scale), pop.alpha, float(gain.max()), _current_decay(spec, pop), pop.alpha_syn)
+                       column(scale), pop.alpha, float(gain.max()), *_current_fields(spec, pop))
     return qpop, quantized
+
+
+def _current_fields(spec: NeuronSpec, pop: Population) -> tuple[int | None, float, tuple[int, ...]]:
+    """QPopulation's current_decay, alpha_syn and extra_current_decays."""
+    decays = _current_decays(spec, pop)
+    return (decays[0] if decays else None), pop.alpha_syn, decays[1:]
 
 
 def _membrane_bias_gain(spec: NeuronSpec, pop: Population) -> float:
@@ -225,7 +248,7 @@ def _membrane_bias_gain(spec: NeuronSpec, pop: Population) -> float:
             raise QuantizationError(f"LIF {pop.name!r}: its bias feeds a current without leak (a ramp), which a membrane bias cannot "
                                     "reproduce; remove the bias or give the current a leak (alpha_syn < 1)")
         return 1.0  # no bias to convert
-    return 1.0 / ((1.0 - pop.alpha_syn) * _current_gain(spec, pop))
+    return 1.0 / ((1.0 - pop.alpha_syn) * _current_gain(spec, pop.alpha_syn))
 
 
 def _own_exponent(p: Projection, shared: int, units: np.ndarray, channels: int, spec: NeuronSpec) -> int:
@@ -242,8 +265,11 @@ def _own_exponent(p: Projection, shared: int, units: np.ndarray, channels: int, 
     return max(spec.input_shift, shared - max(0, spare))
 
 
-def _all_zeros(p: Projection, pop: Population, spec: NeuronSpec, source: InputPort | None) -> str:
+def _all_zeros(p: Projection, pop: Population, spec: NeuronSpec, source: InputPort | None, shared: bool = False) -> str:
     problem = f"layer {p.name!r} quantizes to all zeros on {spec.weight_bits}-bit weights: "
+    if shared:
+        return problem + ("it shares its weight memory's exponent with a projection that needs far larger weights; "
+                          "rescale the layers so that the projections stored in one weight memory have similar weights")
     if source is not None and source.encoding == "dense":
         peak = (2 ** (DENSE_INPUT_BITS - 1) - 1) / 2.0**source.scale_exponent
         return problem + (f"its real-valued input {source.name!r} reaches about {10.0 ** round(math.log10(peak)):.0e} on the calibration frames, which makes the "
@@ -271,7 +297,7 @@ def _or_neurons(pop: Population, projections: list[Projection], spec: NeuronSpec
     unit = max(1, -(-(theta + (spec.threshold_compare == ">")) // 2**spec.input_shift))
     shape = pop.shape
     qpop = QPopulation(pop.name, shape, "pool", full_leak[spec.decay], np.full(shape, theta, np.int64), np.zeros(shape, np.int64), np.ones(shape), 0.0, 1.0,
-                       _current_decay(spec, pop))
+                       *_current_fields(spec, pop))
     return qpop, [p.with_weight(np.full_like(p.weight, unit), 0) for p in projections]
 
 
@@ -299,16 +325,21 @@ def check_leaks(network: SpikingGraph, spec: NeuronSpec) -> None:
                 _decay(spec, pop.alpha, pop.name)
 
 
-def quantize(network: SpikingGraph, target: Target, calibration: Mapping[str, np.ndarray], float_run: FloatRun | None = None) -> QGraph:
-    """Quantize ``network`` for ``target``, calibrating membrane scales on ``calibration`` inputs ``[T, B, ...]``."""
+def quantize(network: SpikingGraph, target: Target, calibration: Mapping[str, np.ndarray], float_run: FloatRun | None = None,
+             shifts: Mapping[str, int] | None = None) -> QGraph:
+    """Quantize ``network`` for ``target``, calibrating membrane scales on ``calibration`` inputs ``[T, B, ...]``;
+    ``shifts`` gives projections (by name) the smallest stored weight exponent they may take (under
+    ``weight_exponent = "memory"``, the exponent their weight memory shares, see
+    :func:`snnmap.compilers.memory.shared_shifts`)."""
     spec = target.neuron
     network = retime(network, spec)
     _check_per_event(network, spec)
+    _check_currents(network, spec)
     float_run = float_run or run_float(network, calibration, spec)
     ports = {name: _dense_port(port, np.asarray(calibration[name])) for name, port in network.inputs.items()}
     populations, projections = {}, []
     for name, pop in network.populations.items():
-        qpop, qprojs = _quantize_population(pop, network.into(name), spec, float_run.peak_membrane[name], ports)
+        qpop, qprojs = _quantize_population(pop, network.into(name), spec, float_run.peak_membrane[name], ports, shifts or {})
         populations[name] = qpop
         projections += qprojs
     order = {p.name: i for i, p in enumerate(network.projections)}

@@ -96,6 +96,7 @@ class Synapses:
     target: np.ndarray  # int32 [nnz], global neuron id
     weight: np.ndarray  # int16 [nnz]
     shift: np.ndarray  # int8 [nnz]
+    current: np.ndarray | None = None  # int8 [nnz], the target's synaptic current it feeds; None where every one feeds current 0
 
     @property
     def count(self) -> int:
@@ -111,6 +112,7 @@ def build_synapses(qgraph: QGraph, index: NeuronIndex) -> Synapses:
     target = np.empty(total, np.int32)
     weight = np.empty(total, np.int16)
     shift = np.empty(total, np.int8)
+    current = np.empty(total, np.int8) if any(p.current for p in parts) else None
     cursor = 0
     for p, (src, dst, w) in zip(parts, expanded):
         n = src.size
@@ -118,10 +120,12 @@ def build_synapses(qgraph: QGraph, index: NeuronIndex) -> Synapses:
         target[cursor:cursor + n] = dst + np.int32(index.offsets[p.dst])
         weight[cursor:cursor + n] = w
         shift[cursor:cursor + n] = p.shift
+        if current is not None:
+            current[cursor:cursor + n] = p.current
         cursor += n
     del expanded
     order = np.argsort(source, kind="stable")
     indptr = np.zeros(index.sources + 1, np.int64)
     np.cumsum(np.bincount(source, minlength=index.sources), out=indptr[1:])
     del source
-    return Synapses(indptr, target[order], weight[order], shift[order])
+    return Synapses(indptr, target[order], weight[order], shift[order], None if current is None else current[order])

@@ -44,7 +44,10 @@ The update, per neuron, per timestep, in this order
    not shifted). e_p >= 0 is p's weight exponent: one per
    layer, shared by every projection into it, when weight_exponent = "population"; each
    projection's own when weight_exponent = "projection" (so a weak projection keeps its
-   resolution next to a strong one); the stored exponent (the part beyond input_shift) is at
+   resolution next to a strong one); one per weight memory when weight_exponent = "memory":
+   the projections stored in the same memory of a core (the memory that takes their source
+   kind, where the partition put their targets) share the largest exponent any of them needs,
+   as Xylo's three weight shift registers (input, recurrent, output) do; the stored exponent (the part beyond input_shift) is at
    most weight_exponent_max (Xylo's weight shift registers hold 0..7; Speck's weights have no
    exponent, 0). Real-valued (dense) inputs may also shift right.
 1b. Synaptic current, only for a layer with a current decay (a CUBA layer; it needs
@@ -63,6 +66,12 @@ The update, per neuron, per timestep, in this order
    step; c_j is j's spike count times its weights into this neuron (times 2**e_p). This
    needs synaptic_delay = 1, current_required = true and bias_target = "membrane".
    Then J = i from here on. A layer without a current decay skips this step.
+   A layer with several synaptic currents (at most synaptic_currents, or
+   output_synaptic_currents for a layer that drives a network output; Xylo's hidden neurons
+   have two, its output neurons one) does this for each
+   current k on its own: J_k sums only the projections into current k (the bias joins current
+   0), i_k has its own decay constant and is bounded on its own, and per-event contributions
+   go to their own current. Then J = sum over k of i_k, exact.
 2. Leak, giving v' from v:
    - multiplicative: v' = R(v*d / 2**D)   (d = 2**D keeps v; d = 0 gives v' = 0;
                      under floor, v = -1 stays -1 for every 0 < d < 2**D)
@@ -163,7 +172,7 @@ Rounding = Literal["floor", "toward_zero"]
 Overflow = Literal["saturate", "wrap"]
 Compare = Literal[">=", ">"]
 Reset = Literal["zero", "subtract"]
-WeightExponent = Literal["population", "projection"]
+WeightExponent = Literal["population", "projection", "memory"]
 CurrentUpdate = Literal["leak_then_add", "add_then_leak"]
 BiasTarget = Literal["input", "membrane"]
 MembraneSaturation = Literal["once", "per_term"]
@@ -218,6 +227,8 @@ class NeuronSpec:
     decay_min: int = bounded(0, 1 << 24, default=0)
     current_decay_max: int = bounded(0, 1 << 24, default=1 << 24)
     weight_exponent_max: int = bounded(0, 32, default=32)  # the largest stored weight exponent (Xylo's shift registers: 7; Speck: 0)
+    synaptic_currents: int = bounded(1, 16, default=1)  # the most synaptic currents a neuron has (Xylo's hidden neurons: 2)
+    output_synaptic_currents: int = bounded(0, 16, default=0)  # those of a neuron that drives a network output (0: the same; Xylo: 1)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -327,6 +338,11 @@ class NeuronSpec:
     def decay_one(self) -> int:
         """2**decay_bits: the multiplicative numerator that means no leak."""
         return 1 << self.decay_bits
+
+    def current_limit(self, drives_output: bool) -> int:
+        """Most synaptic currents a neuron has: output_synaptic_currents (when set) for a
+        population that drives a network output, else synaptic_currents."""
+        return self.output_synaptic_currents if drives_output and self.output_synaptic_currents else self.synaptic_currents
 
     def spike_cap(self, drives_output: bool) -> int:
         """Most spikes a neuron emits per step: output_max_spikes_per_step (when set) for a

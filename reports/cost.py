@@ -353,8 +353,8 @@ def cost_report(program: Program, trace: Trace, *, target: Target | None = None,
                   **{key: per_core[key].sum() - layers[key].sum() for key in ("packets", "hops_ew", "hops_ns")}}
         layers = pd.concat([layers, pd.DataFrame([inputs])], ignore_index=True).fillna({c: 0 for c in layers.columns if c not in inputs})
     layers["memory_weight_bits"] = layers["synapses"] * bits_per_synapse
-    cuba = [p.current_decay is not None for p in pops] + [False] * (len(layers) - len(pops))
-    layers["memory_state_bits"] = layers["neurons"] * (bits_per_neuron + np.where(cuba, neuron.state_bits, 0))
+    registers = [len(p.current_decays) for p in pops] + [0] * (len(layers) - len(pops))  # synaptic current registers per neuron
+    layers["memory_state_bits"] = layers["neurons"] * (bits_per_neuron + np.asarray(registers) * neuron.state_bits)
     layers["memory_routing_bits"] = layers.pop("routes") * core.routing_entry_bits
     layers["memory_bits"] = layers["memory_weight_bits"] + layers["memory_state_bits"] + layers["memory_routing_bits"]
     layers["rate"] = np.where(layers["neurons"] > 0, layers["spikes"] / np.maximum(layers["neurons"] * frames, 1), np.nan)

@@ -152,17 +152,18 @@ def _compiled(compiled_or_dir: CompiledModel | str | os.PathLike[str]) -> tuple[
 def verify(compiled_or_dir: CompiledModel | str | os.PathLike[str], inputs: Inputs = None, *, against: str = "reference",
            seed: int = 0, workers: int | None = None, progress: bool = False) -> Verdict:
     """Run the compiled model on the event simulator and on ``against`` (``"reference"``: the
-    PyTorch integer reference; ``"xylosim"``: SynSense's simulator) on ``inputs`` (default 32
+    PyTorch integer reference; ``"xylosim"``: SynSense's XyloSim; ``"sinabs"``: sinabs' model of
+    Speck) on ``inputs`` (default 32
     generated frames) and compare every spike, readout and final state. A dataset folder is
     verified one sequence at a time from zero state on ``workers`` processes (a compiled
     folder is needed for that). ``verdict.exact`` says whether they agree; ``verdict.line()``
     says what was compared and the first difference."""
-    from snnmap.outputs import expected_run
+    from snnmap.outputs import VERIFY_AGAINST, expected_run
     from snnmap.sim import simulate
     from snnmap.verify import compare
 
-    if against not in ("reference", "xylosim"):
-        raise SnnmapError(f"against must be 'reference' or 'xylosim', not {against!r}")
+    if against not in VERIFY_AGAINST:
+        raise SnnmapError(f"against must be one of {', '.join(map(repr, VERIFY_AGAINST))}, not {against!r}")
     program, qgraph, outdir = _compiled(compiled_or_dir)
     if isinstance(inputs, (str, os.PathLike)) and Path(inputs).is_dir():
         if outdir is None:

@@ -41,8 +41,8 @@ class _Evaluator:
     def __init__(self, graph: Graph):
         self.graph = graph
         self.order = graph.topological_order()
-        self.inputs = {name: graph.inputs_of(name) for name in self.order}
-        self.delayed = {name: graph.delayed_inputs_of(name) for name in self.order}
+        self.inputs = {name: graph.port_sources(name) for name in self.order}
+        self.delayed = {name: graph.port_sources(name, delayed=True) for name in self.order}
         self.previous: dict[str, torch.Tensor] = {}  # last step's values of recurrent sources
         self.params = {name: {k: _tensor(v) for k, v in node.arrays().items()} for name, node in graph.nodes.items()}
         self.membrane: dict[str, torch.Tensor] = {}
@@ -52,12 +52,17 @@ class _Evaluator:
         values: dict[str, torch.Tensor] = {}
         for name in self.order:
             node = self.graph.nodes[name]
-            args = [_sum(values[s] for s in sources) for sources in self.inputs[name]]
-            recurrent = [self.previous[s] if s in self.previous else self._at_rest(s, args[0]) for s in self.delayed[name]]
-            if recurrent:
-                args[0] = _sum([args[0], *recurrent])
+            ports = {port: _sum(values[s] for s in sources) for port, sources in self.inputs[name].items()}
+            like = next(iter(ports.values()), None)
+            for port, sources in self.delayed[name].items():
+                recurrent = [self.previous[s] if s in self.previous else self._at_rest(s, like) for s in sources]
+                ports[port] = _sum([*([ports[port]] if port in ports else []), *recurrent])
+            if getattr(node, "currents", 1) > 1:  # port k feeds current k; an unfed current gets no input
+                args = [ports[k] if k in ports else torch.zeros_like(like) for k in range(node.currents)]
+            else:
+                args = [ports[k] for k in sorted(ports)]
             values[name] = feeds[name] if isinstance(node, ir.Input) else self._apply(name, node, args)
-        self.previous = {s: values[s] for sources in self.delayed.values() for s in sources}
+        self.previous = {s: values[s] for sources in self.delayed.values() for ss in sources.values() for s in ss}
         return values
 
     def _at_rest(self, name: str, like: torch.Tensor) -> torch.Tensor:
@@ -87,19 +92,15 @@ class _Evaluator:
                 return x.flatten(_batch_axis(node.start_dim), _batch_axis(node.end_dim))
             case ir.Concat():
                 return torch.cat(args, dim=_batch_axis(node.axis))
+            case ir.LIF() if node.currents > 1:
+                i = self.current.get(name)
+                i = self.current[name] = torch.stack(args) if i is None else p["alpha_syn"].reshape(-1, *(1,) * x.ndim) * i + torch.stack(args)
+                return self._fire(name, node, p, i.sum(dim=0))
             case ir.LIF() | ir.LI():
                 if node.alpha_syn.any():
                     i = self.current.get(name)
                     x = self.current[name] = x if i is None else p["alpha_syn"] * i + x
-                v = self.membrane.get(name)
-                v = torch.zeros_like(x) if v is None else v
-                v = p["alpha"] * v + p["gain"] * x
-                if isinstance(node, ir.LI):
-                    self.membrane[name] = v
-                    return v
-                spikes = (v >= p["v_threshold"]).to(x.dtype)
-                self.membrane[name] = v * (1.0 - spikes) + p["v_reset"] * spikes
-                return spikes
+                return self._fire(name, node, p, x)
             case ir.ReLU():
                 return torch.relu(x)
             case ir.Tanh():
@@ -107,6 +108,18 @@ class _Evaluator:
             case ir.Output():
                 return x
         raise SnnmapError(f"the interpreter cannot run op {node.op}")
+
+    def _fire(self, name: str, node: ir.LIF | ir.LI, p: dict, x: torch.Tensor) -> torch.Tensor:
+        """The membrane update on input ``x``; a LIF's spikes and reset, an LI's membrane."""
+        v = self.membrane.get(name)
+        v = torch.zeros_like(x) if v is None else v
+        v = p["alpha"] * v + p["gain"] * x
+        if isinstance(node, ir.LI):
+            self.membrane[name] = v
+            return v
+        spikes = (v >= p["v_threshold"]).to(x.dtype)
+        self.membrane[name] = v * (1.0 - spikes) + p["v_reset"] * spikes
+        return spikes
 
 
 def _sum(tensors: Iterable[torch.Tensor]) -> torch.Tensor:

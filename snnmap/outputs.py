@@ -90,6 +90,9 @@ def silence_note(table, outputs: set[str]) -> str:
             "Train the model (`snnmap train`) or calibrate on real frames (`--input FILE`).\n\n")
 
 
+VERIFY_AGAINST = ("reference", "xylosim", "sinabs")  # what verify compares the simulator with
+
+
 def expected_run(against: str) -> Callable:
     """What ``verify --against`` compares the simulator with: ``run(qgraph, inputs) -> IntegerRun``,
     snnmap's integer reference or a vendor or peer simulator (``xylosim``, ``sinabs``)."""
@@ -103,7 +106,7 @@ def expected_run(against: str) -> Callable:
         return sinabs_run
     from snnmap.chips.xylo import xylosim_run
 
-    return {"xylosim": xylosim_run}[against]
+    return xylosim_run
 
 
 def verify_dir(outdir: str | Path, make_inputs: Callable[[dict], dict], against: str = "reference"):

@@ -56,30 +56,41 @@ def _delayed(x: torch.Tensor) -> torch.Tensor:
     return torch.cat([torch.zeros_like(x[:1]), x[:-1]])
 
 
+def _into_current(p: Projection, part: torch.Tensor, currents: int) -> torch.Tensor:
+    """A projection's contribution ``[N, *shape]`` as the drive of a population with ``currents``
+    synaptic currents: itself for one, else ``[N, currents, *shape]``, zero but at ``p.current``."""
+    if currents == 1:
+        return part
+    out = torch.zeros(part.shape[0], currents, *part.shape[1:], dtype=part.dtype)
+    out[:, p.current] = part
+    return out
+
+
 def _layer_current(network: SpikingGraph | QGraph, name: str, values: Mapping[str, torch.Tensor], contribution) -> torch.Tensor:
     """Input current ``[T, B, *shape]`` of population ``name`` from its sources evaluated
     before it, for every step at once (a delayed projection reads its source one step late);
-    its recurrent projections onto itself are left to :func:`_recurrent`."""
-    shape = network.populations[name].shape
+    its recurrent projections onto itself are left to :func:`_recurrent`. A population with
+    several synaptic currents gets ``[T, B, currents, *shape]``, one drive per current."""
+    pop = network.populations[name]
     steps, batch = next(iter(values.values())).shape[:2]
     total = None
     for p in network.into(name):
         if p.src == name:
             continue
         source = _delayed(values[p.src]) if p.delay else values[p.src]
-        part = contribution(p, source.reshape(steps * batch, *network.source_shape(p.src)), shape)
+        part = _into_current(p, contribution(p, source.reshape(steps * batch, *network.source_shape(p.src)), pop.shape), pop.currents)
         total = part if total is None else total + part
-    return total.reshape(steps, batch, *shape)
+    return total.reshape(steps, batch, *total.shape[1:])
 
 
 def _recurrent(network: SpikingGraph | QGraph, name: str, contribution):
     """``previous spikes [B, *shape] -> their current into the next step`` for a population's
     recurrent projections onto itself, or None without any."""
-    shape = network.populations[name].shape
+    pop = network.populations[name]
     loops = [p for p in network.into(name) if p.src == name]
     if not loops:
         return None
-    return lambda spikes: sum(contribution(p, spikes, shape) for p in loops)
+    return lambda spikes: sum(_into_current(p, contribution(p, spikes, pop.shape), pop.currents) for p in loops)
 
 
 def _has_feedback(network: SpikingGraph | QGraph) -> bool:
@@ -101,7 +112,7 @@ def _evaluate(network: SpikingGraph | QGraph, values: dict[str, torch.Tensor], c
         for name, pop in network.populations.items():
             update, recurrent = neurons(name, pop), _recurrent(network, name, contribution)
             current = _layer_current(network, name, values, contribution)
-            spikes = torch.empty(current.shape, dtype=torch.float64)
+            spikes = torch.empty(steps, batch, *pop.shape, dtype=torch.float64)
             for t in range(steps):
                 spikes[t] = update(current[t] if recurrent is None or t == 0 else current[t] + recurrent(spikes[t - 1]))
             values[name] = spikes
@@ -111,9 +122,10 @@ def _evaluate(network: SpikingGraph | QGraph, values: dict[str, torch.Tensor], c
         values[name] = torch.zeros(steps, batch, *pop.shape, dtype=torch.float64)
     for t in range(steps):
         for name, pop in network.populations.items():
-            parts = [contribution(p, values[p.src][t - p.delay].reshape(batch, *network.source_shape(p.src)), pop.shape)
+            parts = [_into_current(p, contribution(p, values[p.src][t - p.delay].reshape(batch, *network.source_shape(p.src)), pop.shape), pop.currents)
                      for p in network.into(name) if t >= p.delay]
-            values[name][t] = updates[name](sum(parts) if parts else torch.zeros(batch, *pop.shape, dtype=torch.float64))
+            drive_shape = (pop.currents,) * (pop.currents > 1) + pop.shape
+            values[name][t] = updates[name](sum(parts) if parts else torch.zeros(batch, *drive_shape, dtype=torch.float64))
 
 
 def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray], spec: NeuronSpec | None = None) -> FloatRun:
@@ -138,11 +150,20 @@ def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray], spec: Neu
         peak[name] = np.zeros(pop.shape[0])
         channel_max = lambda x: x.abs().transpose(0, 1).reshape(pop.shape[0], -1).amax(dim=1).numpy()  # noqa: E731
 
+        alphas = torch.tensor(pop.current_alphas, dtype=torch.float64).reshape(-1, *(1,) * len(pop.shape))
+
         def update(drive):
-            drive = drive + bias
-            i = state["i"] = pop.alpha_syn * state["i"] + drive if pop.alpha_syn else drive
-            if pop.alpha_syn:
-                peak[name] = np.maximum(peak[name], channel_max(gain * i))
+            if pop.currents > 1:  # drive [B, currents, *shape]: each current decays on its own, the bias joins current 0
+                drive = drive.clone()
+                drive[:, 0] += bias
+                i = state["i"] = alphas * state["i"] + drive
+                peak[name] = np.maximum(peak[name], channel_max(gain * i.abs().amax(dim=1)))
+                i = i.sum(dim=1)
+            else:
+                drive = drive + bias
+                i = state["i"] = pop.alpha_syn * state["i"] + drive if pop.alpha_syn else drive
+                if pop.alpha_syn:
+                    peak[name] = np.maximum(peak[name], channel_max(gain * i))
             v = pop.alpha * state["v"] + gain * i
             peak[name] = np.maximum(peak[name], channel_max(v))
             if subtract:
@@ -172,7 +193,8 @@ def integer_step(spec: NeuronSpec, decay: int, threshold: torch.Tensor, v: torch
 
 
 def integer_leak(spec: NeuronSpec, decay: int, x: torch.Tensor) -> torch.Tensor:
-    """Step 2 of the NeuronSpec (the leak) on int64 tensors."""
+    """Step 2 of the NeuronSpec (the leak) on int64 tensors; ``decay`` an int, or an int64 tensor
+    that broadcasts to ``x`` (one constant per current register)."""
     rounding = "trunc" if spec.rounding == "toward_zero" else "floor"
     match spec.decay:
         case "multiplicative":
@@ -257,7 +279,7 @@ class IntegerRun:
     membrane: dict[str, np.ndarray]
     saturated: dict[str, int]  # neuron-steps whose membrane or current left the state range (clipped or wrapped), per population
     readout: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # readout membranes [T, B, *shape], int64
-    current: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # final synaptic currents [B, *shape] of CUBA layers
+    current: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # final synaptic currents [B, *shape] of CUBA layers ([B, currents, *shape] with several)
 
 
 def projection_current(p: Projection, x: torch.Tensor, dst_shape: tuple[int, ...]) -> torch.Tensor:
@@ -282,12 +304,20 @@ def run_reference(network: QGraph, inputs: Mapping[str, np.ndarray]) -> IntegerR
         cap = spec.spike_cap(name in outputs)
         saturated[name] = 0
 
+        several = pop.currents > 1
+        decays = torch.tensor(pop.current_decays, dtype=torch.int64).reshape(-1, *(1,) * len(pop.shape)) if several else pop.current_decay
+
         def update(drive):
-            drive = integer_drive(spec, drive, input_bias)
-            v = membrane.get(name, torch.zeros_like(drive))
+            if several and not per_event:  # drive [B, currents, *shape]; the input bias joins current 0
+                drive = integer_drive(spec, drive)
+                drive[:, 0] += input_bias
+            else:
+                drive = integer_drive(spec, drive, input_bias)
             if pop.current_decay is not None and not per_event:  # per-event currents are built by _evaluate_per_event
-                drive, clipped = integer_current(spec, pop.current_decay, currents.get(name, torch.zeros_like(drive)), drive)
+                drive, clipped = integer_current(spec, decays, currents.get(name, torch.zeros_like(drive)), drive)
                 currents[name], saturated[name] = drive, saturated[name] + int(clipped.sum())
+                drive = drive.sum(dim=1) if several else drive
+            v = membrane.get(name, torch.zeros_like(drive))
             if pop.kind == "readout":  # NeuronSpec: a readout skips fire and reset
                 v, outside = integer_membrane(spec, pop.decay, v, drive, membrane_bias)
                 counts = torch.zeros_like(v)
@@ -302,28 +332,38 @@ def run_reference(network: QGraph, inputs: Mapping[str, np.ndarray]) -> IntegerR
         _evaluate_per_event(network, values, neurons, currents, saturated)
     else:
         _evaluate(network, values, projection_current, neurons)
+    final_currents = {n: _current_shape(network.populations[n], c).numpy() for n, c in currents.items()}
     return IntegerRun({n: values[n].numpy().astype(spec.spike_dtype) for n in network.populations}, {n: m.numpy() for n, m in membrane.items()},
-                      saturated, {n: torch.stack(r).numpy() for n, r in readout.items()}, {n: c.numpy() for n, c in currents.items()})
+                      saturated, {n: torch.stack(r).numpy() for n, r in readout.items()}, final_currents)
+
+
+def _current_shape(pop, current: torch.Tensor) -> torch.Tensor:
+    """Final currents as :class:`IntegerRun` holds them: ``[B, *shape]``, or ``[B, currents, *shape]``
+    for a neuron with several."""
+    return current.reshape(current.shape[0], *(pop.currents,) * (pop.currents > 1), *pop.shape)
 
 
 def _source_columns(network: QGraph, name: str) -> tuple[list[tuple[str, int]], torch.Tensor]:
     """Every source neuron feeding population ``name`` in the NeuronSpec's per-event order
     (network inputs by port and channel, then populations by order and flat index) and its
-    weights into each neuron, ``[K, size]`` int64 with the projection's exponent applied
-    (summed when two projections share a source neuron)."""
+    weights into each current register, ``[K, currents * size]`` int64 (current k's registers
+    at ``k*size..``) with the projection's exponent applied (summed when two projections share
+    a source neuron and a current)."""
     ranks = {src: i for i, src in enumerate([*network.inputs, *network.populations])}
-    size = network.populations[name].size
+    pop = network.populations[name]
+    size = pop.size
     columns: dict[tuple[str, int], torch.Tensor] = {}
     for p in network.into(name):
         if p.op != "linear":
             raise SnnmapError(f"projection {p.name!r}: per-event saturation is defined for Linear projections only")
         flat = np.arange(p.weight.shape[1]) if p.src_index is None else p.src_index
         weight = torch.from_numpy(p.weight.astype(np.int64)) * 2**p.shift
+        registers = slice(p.current * size, (p.current + 1) * size)
         for k, j in enumerate(flat.tolist()):
-            key = (p.src, j)
-            columns[key] = columns.get(key, torch.zeros(size, dtype=torch.int64)) + weight[:, k]
+            column = columns.setdefault((p.src, j), torch.zeros(pop.currents * size, dtype=torch.int64))
+            column[registers] += weight[:, k]
     keys = sorted(columns, key=lambda key: (ranks[key[0]], key[1]))
-    return keys, torch.stack([columns[k] for k in keys]) if keys else torch.zeros(0, size, dtype=torch.int64)
+    return keys, torch.stack([columns[k] for k in keys]) if keys else torch.zeros(0, pop.currents * size, dtype=torch.int64)
 
 
 def _evaluate_per_event(network: QGraph, values: dict[str, torch.Tensor], neurons, currents: dict, saturated: dict) -> None:
@@ -337,11 +377,13 @@ def _evaluate_per_event(network: QGraph, values: dict[str, torch.Tensor], neuron
     sources = {name: _source_columns(network, name) for name in network.populations}
     for name, pop in network.populations.items():
         values[name] = torch.zeros(steps, batch, *pop.shape, dtype=torch.float64)
+    decays = {name: torch.tensor(pop.current_decays, dtype=torch.int64).repeat_interleave(pop.size) for name, pop in network.populations.items()}
     for t in range(steps):
         for name, pop in network.populations.items():
             keys, weights = sources[name]
-            i = currents.get(name, torch.zeros(batch, pop.size, dtype=torch.int64))
-            x = i if spec.current_update == "add_then_leak" else integer_leak(spec, pop.current_decay, i)
+            decay = decays[name]  # per register
+            i = currents.get(name, torch.zeros(batch, pop.currents * pop.size, dtype=torch.int64))
+            x = i if spec.current_update == "add_then_leak" else integer_leak(spec, decay, i)
             for (src, j), weight in zip(keys, weights):
                 step = t if src in network.inputs else t - 1
                 if step < 0:
@@ -350,5 +392,5 @@ def _evaluate_per_event(network: QGraph, values: dict[str, torch.Tensor], neuron
                 if count.any():
                     x, outside = integer_bound_current(spec, x + count[:, None] * weight[None, :])
                     saturated[name] += int(outside.sum())
-            currents[name] = integer_leak(spec, pop.current_decay, x) if spec.current_update == "add_then_leak" else x
-            values[name][t] = updates[name](currents[name].reshape(batch, *pop.shape))
+            currents[name] = integer_leak(spec, decay, x) if spec.current_update == "add_then_leak" else x
+            values[name][t] = updates[name](currents[name].reshape(batch, pop.currents, *pop.shape).sum(dim=1))

@@ -109,8 +109,8 @@ def test_loihi_and_speck_run_the_same_on_the_kernels(build):
 
 
 @settings(max_examples=examples(30), deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(shape=network_shapes)
-def test_random_xylo_networks_run_the_same_on_the_kernels(shape):
+@given(shape=network_shapes.filter(lambda shape: shape[-1] == 1))  # the frozen oracle has one current per neuron; two are
+def test_random_xylo_networks_run_the_same_on_the_kernels(shape):  # checked against the reference and XyloSim (test_xylo.py)
     """xylo-audio2: per-event saturation in its order, up to 31 spikes a step, event counts up to 15."""
     compiled, rng = _random_compiled(shape)
     if compiled is None:

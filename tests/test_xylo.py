@@ -14,7 +14,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, event, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from conftest import assert_bit_exact, examples
@@ -31,10 +31,9 @@ XYLO_NEURON = dict(
     overflow="saturate", threshold_compare=">=", reset="subtract", max_spikes_per_step=31, output_max_spikes_per_step=1,
     synaptic_delay=1, per_channel_weight_scales=True, synaptic_current=True, current_required=True,
     current_update="add_then_leak", bias_target="membrane", membrane_saturation="per_term",
-    accumulation="saturate_per_event", max_input_events=15, weight_exponent="projection",
+    accumulation="saturate_per_event", max_input_events=15, weight_exponent="memory",
 )
-"""Xylo Audio 2 as TARGETS.md and XyloSim 0.1.3 define it. A weight shift per projection is Xylo's
-shift per weight memory for these networks, which have one projection per memory."""
+"""Xylo Audio 2 as TARGETS.md and XyloSim 0.1.3 define it."""
 
 
 def xylo_like_target():
@@ -50,22 +49,32 @@ def test_the_builtin_target_has_xylos_neurons_and_pools():
     assert [(m.sources, m.layout, m.entries) for m in hidden.core.memory] == [("input", "expanded", 16000), ("local", "sparse", 32000)]
 
 
-def _cuba(rng, size):
+def _dash_alpha(rng, most: int) -> float:
+    """A random decay alpha = 1 - 2**-dash, dash in 1..most (the shift decay represents it exactly)."""
+    return 1.0 - 2.0 ** -int(rng.integers(1, most + 1))
+
+
+def _cuba(rng, currents: int = 1):
     f = lambda v: np.asarray(v, np.float32)  # noqa: E731
-    return ir.LIF(alpha=f(rng.choice([0.5, 0.75, 0.875, 0.9375])), gain=f(1.0), v_threshold=f(1.0),
-                  alpha_syn=f(rng.choice([0.5, 0.75, 0.875])))
+    alpha_syn = [_dash_alpha(rng, 5) for _ in range(currents)]
+    return ir.LIF(alpha=f(_dash_alpha(rng, 6)), gain=f(1.0), v_threshold=f(1.0), alpha_syn=f(alpha_syn if currents > 1 else alpha_syn[0]), currents=currents)
 
 
-def xylo_network(rng, n_in: int, n_hidden: int, n_out: int, recurrent: bool, bias: bool) -> Graph:
-    """Input -> Linear -> CUBA LIF (hidden, optionally recurrent) -> Linear -> CUBA LIF (output)."""
+def xylo_network(rng, n_in: int, n_hidden: int, n_out: int, recurrent: bool, bias: bool, currents: int = 1) -> Graph:
+    """Input -> Linear -> CUBA LIF (hidden, optionally recurrent) -> Linear -> CUBA LIF (output).
+    With ``currents`` 2 the hidden neurons have both of Xylo's synaptic currents, each with its
+    own dash: a second input layer feeds current 1, and the recurrent layer a random one."""
     w = lambda scale, *shape: (rng.standard_normal(shape) * scale / np.sqrt(shape[1])).astype(np.float32)  # noqa: E731
     nodes = {"x": ir.Input((n_in,)), "fc_in": ir.Linear(w(1.0, n_hidden, n_in), w(0.1, n_hidden, 1).ravel() if bias else None),
-             "hidden": _cuba(rng, n_hidden), "fc_out": ir.Linear(w(3.0, n_out, n_hidden), w(0.1, n_out, 1).ravel() if bias else None),
-             "output": _cuba(rng, n_out), "y": ir.Output()}
+             "hidden": _cuba(rng, currents), "fc_out": ir.Linear(w(3.0, n_out, n_hidden), w(0.1, n_out, 1).ravel() if bias else None),
+             "output": _cuba(rng), "y": ir.Output()}
     edges = [Edge("x", "fc_in"), Edge("fc_in", "hidden"), Edge("hidden", "fc_out"), Edge("fc_out", "output"), Edge("output", "y")]
+    if currents > 1:
+        nodes["fc_in_slow"] = ir.Linear(w(rng.choice([0.3, 1.0, 3.0]), n_hidden, n_in))
+        edges += [Edge("x", "fc_in_slow"), Edge("fc_in_slow", "hidden", port=1)]
     if recurrent:
         nodes["fc_rec"] = ir.Linear(w(1.0, n_hidden, n_hidden))
-        edges += [Edge("hidden", "fc_rec"), Edge("fc_rec", "hidden", delay=1)]
+        edges += [Edge("hidden", "fc_rec"), Edge("fc_rec", "hidden", port=int(rng.integers(currents)), delay=1)]
     return Graph(nodes, edges)
 
 
@@ -76,17 +85,17 @@ def _compile(graph, rng, n_in, steps=40):
         return compile_graph(graph, xylo_like_target(), calibration)
 
 
-network_shapes = st.tuples(st.integers(1, 16), st.integers(1, 48), st.integers(1, 8), st.booleans(), st.booleans(), st.integers(0, 2**31))
+network_shapes = st.tuples(st.integers(1, 16), st.integers(1, 48), st.integers(1, 8), st.booleans(), st.booleans(), st.integers(0, 2**31), st.sampled_from([1, 2]))
 needs_xylosim = pytest.mark.skipif(importlib.util.find_spec("xylosim") is None, reason="xylosim is not installed (pip install 'snnmap[xylo]')")
 
 
 def _random_compiled(shape):
     """A random Xylo-shaped network compiled for Xylo's neurons and its generator, or None
     where the quantizer correctly refuses it (a projection too weak even at weight exponent 0)."""
-    n_in, n_hidden, n_out, recurrent, bias, seed = shape
+    n_in, n_hidden, n_out, recurrent, bias, seed, currents = shape
     rng = np.random.default_rng(seed)
     try:
-        compiled = _compile(xylo_network(rng, n_in, n_hidden, n_out, recurrent, bias), rng, n_in)
+        compiled = _compile(xylo_network(rng, n_in, n_hidden, n_out, recurrent, bias, currents), rng, n_in)
     except SnnmapError as exc:
         assert "quantizes to all zeros" in str(exc), exc
         event("refused: quantizes to all zeros")
@@ -117,18 +126,22 @@ def test_random_xylo_networks_match_xylosim_step_by_step(shape):
         return
     n_in = shape[0]
     config = xylo_configuration(compiled.qgraph)
-    assume(max(config.shift_in, config.shift_rec, config.shift_out) <= 7)  # Xylo's weight shift registers hold 0..7
+    assert max(config.shift_in, config.shift_rec, config.shift_out) <= 7  # Xylo's weight shift registers hold 0..7
     raster = rng.integers(0, 20, (50, n_in))
     ref = run_reference(compiled.qgraph, {"x": raster[:, None].astype(np.float32)})
     chip = run_xylosim(config, raster)
     np.testing.assert_array_equal(ref.spikes["hidden"][:, 0], chip.hidden_spikes, err_msg="hidden spikes")
     np.testing.assert_array_equal(ref.spikes["output"][:, 0], chip.output_spikes, err_msg="output spikes")
     np.testing.assert_array_equal(ref.membrane["hidden"][0], chip.hidden_membrane[-1], err_msg="hidden membranes")
-    np.testing.assert_array_equal(ref.current["hidden"][0], chip.hidden_current[-1], err_msg="hidden currents")
+    currents = shape[-1]
+    np.testing.assert_array_equal(ref.current["hidden"][0], chip.hidden_current[-1][:currents].squeeze(0) if currents == 1 else chip.hidden_current[-1],
+                                  err_msg="hidden currents")
+    np.testing.assert_array_equal(chip.hidden_current[-1][currents:], 0, err_msg="an unused synapse")
     np.testing.assert_array_equal(ref.membrane["output"][0], chip.output_membrane[-1], err_msg="output membranes")
     np.testing.assert_array_equal(ref.current["output"][0], chip.output_current[-1], err_msg="output currents")
     event("some register saturated" if sum(ref.saturated.values()) else "no register saturated")  # --hypothesis-show-statistics
     event("outputs spiked" if chip.output_spikes.any() else "outputs silent")
+    event(f"{currents} synaptic current(s)")
 
 
 def test_a_plain_lif_is_refused_where_every_input_passes_a_leaking_current(rng):
@@ -209,7 +222,7 @@ def test_an_integrating_current_with_a_bias_is_refused_and_without_one_compiles(
     for bias, ok in ((None, True), (np.full(3, 0.1, np.float32), False)):
         graph = Graph({"x": ir.Input((4,)), "fc_in": ir.Linear(rng.standard_normal((3, 4)).astype(np.float32), bias),
                        "hidden": ir.LIF(f(0.5), f(1.0), f(1.0), alpha_syn=f(1.0)), "fc_out": ir.Linear(rng.standard_normal((2, 3)).astype(np.float32)),
-                       "output": _cuba(rng, 2), "y": ir.Output()},
+                       "output": _cuba(rng), "y": ir.Output()},
                       [Edge("x", "fc_in"), Edge("fc_in", "hidden"), Edge("hidden", "fc_out"), Edge("fc_out", "output"), Edge("output", "y")])
         base = xylo_like_target()
         multiplicative = dataclasses.replace(base, neuron=dataclasses.replace(base.neuron, decay="multiplicative", decay_bits=12))

@@ -6,7 +6,8 @@ recurrent weights ``[hidden, hidden, 2]`` (hidden-to-hidden projections, feed-fo
 between hidden layers included), output weights ``[hidden, outputs]``, one weight shift per
 memory, and per neuron dashes (shift decays), thresholds and biases. Hidden neurons are
 the non-output populations in order, each flattened, as the NeuronSpec orders sources.
-Only synapse 0 of a hidden neuron is used (snnmap's IR has one current per neuron).
+A hidden neuron's synapse k is snnmap's synaptic current k (a LIF with ``currents = 2``);
+a hidden layer with one current uses synapse 0 and leaves synapse 1 empty.
 
 :func:`run_xylosim` drives SynSense's XyloSim (pip package ``xylosim``, the ``xylo``
 extra) on that configuration the way Rockpool 3.1's ``XyloSim.from_specification`` does,
@@ -38,7 +39,7 @@ class XyloConfiguration:
     shift_rec: int
     shift_out: int
     dash_mem: np.ndarray  # [hidden]
-    dash_syn: np.ndarray  # [hidden]
+    dash_syn: np.ndarray  # [hidden, 2], synapses 0 and 1
     threshold: np.ndarray  # [hidden]
     bias: np.ndarray  # [hidden]
     dash_mem_out: np.ndarray  # [outputs]
@@ -57,7 +58,7 @@ class XyloRecord:
     hidden_spikes: np.ndarray
     output_spikes: np.ndarray
     hidden_membrane: np.ndarray
-    hidden_current: np.ndarray
+    hidden_current: np.ndarray  # [T, 2, hidden]: synapses 0 and 1
     output_membrane: np.ndarray
     output_current: np.ndarray
 
@@ -75,6 +76,8 @@ def xylo_configuration(qgraph: QGraph) -> XyloConfiguration:
     for name, pop in qgraph.populations.items():
         if pop.kind != "lif" or pop.current_decay is None:
             raise SnnmapError(f"population {name!r} is not a LIF with a synaptic current; Xylo neurons are current-based LIFs")
+        if pop.currents > (1 if name == output else 2):
+            raise SnnmapError(f"population {name!r} has {pop.currents} synaptic currents; Xylo's hidden neurons have 2, its output neurons 1")
         if name != output:
             hidden.append((name, cursor))
             cursor += pop.size
@@ -95,17 +98,19 @@ def xylo_configuration(qgraph: QGraph) -> XyloConfiguration:
             weights["out"][np.ix_(pre, np.arange(n_out))] += p.weight.T.astype(np.int64)
         else:
             post = first[p.dst] + np.arange(p.weight.shape[0])
-            weights[memory][np.ix_(pre, post, [0])] += p.weight.T.astype(np.int64)[:, :, None]
+            weights[memory][np.ix_(pre, post, [p.current])] += p.weight.T.astype(np.int64)[:, :, None]
     for memory, values in shifts.items():
         if len(values) > 1:
             raise SnnmapError(f"Xylo has one weight shift for its {memory} weights, this network needs {sorted(values)}")
     flat = lambda name, field: np.broadcast_to(getattr(qgraph.populations[name], field), qgraph.populations[name].shape).ravel()  # noqa: E731
     per_hidden = lambda field: np.concatenate([flat(n, field) for n, _ in hidden]) if hidden else np.zeros(0, np.int64)  # noqa: E731
     per_hidden_const = lambda field: np.concatenate([np.full(qgraph.populations[n].size, getattr(qgraph.populations[n], field)) for n, _ in hidden])  # noqa: E731
+    dashes = lambda pop: (pop.current_decays + (0,))[:2]  # noqa: E731  (an unused synapse 1 keeps dash 0)
+    dash_syn = np.concatenate([np.tile(dashes(qgraph.populations[n]), (qgraph.populations[n].size, 1)) for n, _ in hidden]) if hidden else np.zeros((0, 2), np.int64)
     out_pop = qgraph.populations[output]
     return XyloConfiguration(
         weights["in"], weights["rec"], weights["out"], *(next(iter(shifts[m]), 0) for m in ("in", "rec", "out")),
-        per_hidden_const("decay"), per_hidden_const("current_decay"), per_hidden("threshold"), per_hidden("bias"),
+        per_hidden_const("decay"), dash_syn, per_hidden("threshold"), per_hidden("bias"),
         np.full(n_out, out_pop.decay), np.full(n_out, out_pop.current_decay), flat(output, "threshold"), flat(output, "bias"),
         tuple(hidden), output)
 
@@ -131,11 +136,11 @@ def run_xylosim(config: XyloConfiguration, raster: np.ndarray) -> XyloRecord:
         has_bias=bool(np.any(config.bias) or np.any(config.bias_out)), bias=ints(config.bias), bias_out=ints(config.bias_out),
         weight_shift_inp=config.shift_in, weight_shift_rec=config.shift_rec, weight_shift_out=config.shift_out,
         dash_mem=ints(config.dash_mem), dash_mem_out=ints(config.dash_mem_out),
-        dash_syns=[[int(d), 0] for d in config.dash_syn], dash_syns_out=[[int(d)] for d in config.dash_syn_out], name="snnmap")
+        dash_syns=[[int(d) for d in pair] for pair in config.dash_syn], dash_syns_out=[[int(d)] for d in config.dash_syn_out], name="snnmap")
     output_spikes = np.asarray(layer.evolve(np.minimum(raster, 255).astype(int).tolist()), np.int64).reshape(-1, outputs)  # synapses stays alive: XyloLayer holds raw pointers into it
     per_step = lambda record, n: np.asarray(record, np.int64).reshape(n, -1).T  # noqa: E731
     return XyloRecord(np.asarray(layer.rec_recurrent_spikes, np.int64).reshape(-1, hidden), output_spikes,
-                      per_step(layer.rec_v_mem, hidden), per_step(layer.rec_i_syn, hidden),
+                      per_step(layer.rec_v_mem, hidden), np.stack([per_step(layer.rec_i_syn, hidden), per_step(layer.rec_i_syn2, hidden)], axis=1),
                       per_step(layer.rec_v_mem_out, outputs), per_step(layer.rec_i_syn_out, outputs))
 
 
@@ -155,5 +160,7 @@ def xylosim_run(qgraph: QGraph, inputs: dict[str, np.ndarray]) -> IntegerRun:
         cut = lambda a: a[..., first:first + int(np.prod(shape))]  # noqa: E731
         spikes[name] = np.stack([cut(getattr(r, f"{pool}_spikes")) for r in records], axis=1).reshape(steps, batch, *shape).astype(qgraph.spec.spike_dtype)
         membrane[name] = np.stack([cut(getattr(r, f"{pool}_membrane")[-1]) for r in records]).reshape(batch, *shape)
-        current[name] = np.stack([cut(getattr(r, f"{pool}_current")[-1]) for r in records]).reshape(batch, *shape)
+        currents = qgraph.populations[name].currents
+        final = [getattr(r, f"{pool}_current")[-1] for r in records]  # hidden: [2, hidden], synapses 0 and 1
+        current[name] = np.stack([cut(c if pool == "output" else c[:currents] if currents > 1 else c[0]) for c in final]).reshape(batch, *(currents,) * (currents > 1), *shape)
     return IntegerRun(spikes, membrane, {name: 0 for name in spikes}, {}, current)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from snnmap.commands.args import add_model_arguments, graph_from_args, positive, seed
 from snnmap.compilers.objectives import OBJECTIVES
+from snnmap.outputs import VERIFY_AGAINST
 
 
 def _frames(args: argparse.Namespace, shapes: dict, frames: int | None, batch: int, seed: int, flag: str) -> dict:
@@ -152,7 +153,7 @@ def register(sub) -> None:
     ver.add_argument("--sequences", type=positive, metavar="N", help="with a dataset --input: only its first N sequences (default all)")
     ver.add_argument("--workers", type=positive, metavar="N",
                      help=f"with a dataset --input: processes verifying sequences in parallel (default all cores, here {os.cpu_count()})")
-    ver.add_argument("--against", choices=("reference", "xylosim", "sinabs"), default="reference",
+    ver.add_argument("--against", choices=VERIFY_AGAINST, default="reference",
                      help="what to compare the simulator with: snnmap's PyTorch integer reference (default), SynSense's "
                           "XyloSim for a network compiled for xylo-audio2 (needs the xylo extra), or sinabs' Speck model for one "
                           "compiled for speck (pip install --no-deps sinabs==3.1.3 pbr)")

@@ -226,6 +226,9 @@ def _readout(name: str, node: ir.LI, shape, dt: float, discretisation: Discretis
 
 
 def _neuron(name: str, node: ir.LIF, shape, dt: float, discretisation: Discretisation) -> NodeDict:
+    if node.currents > 1:
+        raise NIRError(f"LIF {name!r} has {node.currents} synaptic currents; NIR's CubaLIF has one, so this network has no NIR export "
+                       "(save it with snnmap.ir.save_graph instead)")
     full = {k: np.broadcast_to(np.asarray(v, np.float64), shape).copy() for k, v in node.arrays().items()}
     alpha, gain, alpha_syn = full["alpha"], full["gain"], full["alpha_syn"]
     reset = {"v_reset": full["v_reset"]} if np.any(full["v_reset"] != 0) else {}

@@ -58,16 +58,21 @@ class Graph:
 
     __hash__ = None  # type: ignore[assignment]
 
-    def inputs_of(self, name: str) -> list[list[str]]:
-        """Same-step sources feeding ``name``, grouped by port (port i at index i)."""
+    def port_sources(self, name: str, delayed: bool = False) -> dict[int, list[str]]:
+        """Sources feeding ``name`` by port number: the same-step ones, or with ``delayed`` the
+        recurrent ones (previous-step values)."""
         ports: dict[int, list[str]] = {}
         for edge in self.edges:
-            if edge.dst == name and not edge.delay:
+            if edge.dst == name and bool(edge.delay) == delayed:
                 ports.setdefault(edge.port, []).append(edge.src)
-        return [ports[p] for p in sorted(ports)]
+        return dict(sorted(ports.items()))
+
+    def inputs_of(self, name: str) -> list[list[str]]:
+        """Same-step sources feeding ``name``, grouped by port (port i at index i)."""
+        return list(self.port_sources(name).values())
 
     def delayed_inputs_of(self, name: str) -> list[str]:
-        """Sources whose previous-step values feed ``name`` (recurrent edges, port 0)."""
+        """Sources whose previous-step values feed ``name`` (recurrent edges, any port)."""
         return [e.src for e in self.edges if e.dst == name and e.delay]
 
     def of_type(self, cls: type[Node]) -> list[str]:
@@ -145,8 +150,9 @@ def _check_structure(graph: Graph) -> None:
             raise IRError(f"edge {edge.src} -> {edge.dst}: an Output node cannot feed other nodes")
         if isinstance(graph.nodes[edge.src], n.LI) and not isinstance(graph.nodes[edge.dst], n.Output):
             raise IRError(f"edge {edge.src} -> {edge.dst}: an LI readout's membrane is not a spike; it may only feed an Output")
-        if edge.delay not in (0, 1) or (edge.delay and (not isinstance(graph.nodes[edge.dst], n.LIF) or edge.port != 0)):
-            raise IRError(f"edge {edge.src} -> {edge.dst}: delay {edge.delay!r}; a delay is 0, or 1 on an edge into a LIF's port 0")
+        if edge.delay not in (0, 1) or (edge.delay and (not isinstance(graph.nodes[edge.dst], n.LIF) or edge.port >= graph.nodes[edge.dst].currents)):
+            raise IRError(f"edge {edge.src} -> {edge.dst}: delay {edge.delay!r}; a delay is 0, or 1 on an edge into a LIF's port 0 "
+                          "(or, for a LIF with several currents, the port of one of them)")
     if not graph.input_names or not graph.output_names:
         raise IRError("the graph needs at least one Input and one Output node")
     for name, node in graph.nodes.items():
@@ -157,7 +163,10 @@ def _check_structure(graph: Graph) -> None:
             raise IRError(f"node {name!r} ({node.op}) has no input edge")
         if node.ports != 0 and all(e.delay for e in graph.edges if e.dst == name):
             raise IRError(f"node {name!r} ({node.op}) has only recurrent inputs; it needs a same-step input as well")
-        if node.ports == 1 and ports != [0]:
+        currents = getattr(node, "currents", 1)
+        if currents > 1 and not set(ports) <= set(range(currents)):
+            raise IRError(f"node {name!r} ({node.op}) has {currents} synaptic currents, fed on ports 0..{currents - 1}; got ports {ports}")
+        if node.ports == 1 and currents == 1 and ports != [0]:
             raise IRError(f"node {name!r} ({node.op}) takes one input on port 0, got ports {ports}")
         if node.ports == -1:
             if ports != list(range(len(ports))):
@@ -233,8 +242,14 @@ def _output_shape(node: Node, inputs: list[Shape]) -> Shape:
             _require(all(len(s) == rank for s in inputs) and len(rest) == 1, f"inputs {[list(s) for s in inputs]} differ off axis {node.axis}")
             return (*shape[:axis], sum(s[axis] for s in inputs), *shape[axis + 1:])
         case n.LIF() | n.LI():
+            currents = getattr(node, "currents", 1)
+            _require(currents >= 1, f"currents = {currents}; a LIF has at least one synaptic current")
+            _require(len(set(inputs)) == 1, f"its ports have different shapes {sorted(set(inputs))}; every current takes the layer's shape")
             for name, value in node.arrays().items():
-                _require(value.shape in ((), shape), f"{name} has shape {list(value.shape)}; use a scalar or the layer shape {list(shape)}")
+                if name == "alpha_syn" and currents > 1:
+                    _require(value.shape == (currents,), f"alpha_syn has shape {list(value.shape)}; use one decay per current, shape [{currents}]")
+                else:
+                    _require(value.shape in ((), shape), f"{name} has shape {list(value.shape)}; use a scalar or the layer shape {list(shape)}")
             return shape
         case n.ReLU() | n.Tanh() | n.Output():
             return shape

@@ -15,7 +15,10 @@ Per-timestep semantics, with ``x`` the node's input at step k:
 - LIF: ``i = alpha_syn*i + x; v = alpha*v + gain*i; s = v >= v_threshold;
   v = v*(1-s) + v_reset*s``. With ``alpha_syn = 0`` (the default) ``i = x``: the paper's
   neuron; otherwise a current-based (CUBA) LIF whose synaptic current ``i`` (never reset)
-  decays by ``alpha_syn`` per step, as NIR's CubaLIF.
+  decays by ``alpha_syn`` per step, as NIR's CubaLIF. A LIF with ``currents = C > 1``
+  has C synaptic currents, each with its own decay (``alpha_syn`` of shape [C]): the edges
+  into port k feed current k, ``i_k = alpha_syn[k]*i_k + x_k; v = alpha*v + gain*sum_k i_k``
+  (Xylo's two synapses per neuron; no NIR node has it).
 - LI: the same without spikes, ``i = alpha_syn*i + x; v = alpha*v + gain*i``; its output is
   ``v`` (a readout, as NIR's LI, I and CubaLI); it may only feed an Output.
 - ReLU, Tanh: elementwise (the CNN twin).
@@ -172,7 +175,8 @@ class LIF(Node):
     """Discrete leaky integrate-and-fire; arrays are scalars or broadcast to the layer shape.
 
     ``gain_mode`` records how ``gain`` was derived ("1-alpha", "1" or "custom");
-    ``alpha_syn`` is the synaptic current's decay (0: no current state).
+    ``alpha_syn`` is the synaptic current's decay (0: no current state); with ``currents``
+    C > 1 it has shape [C], one decay per current, and port k feeds current k.
     """
 
     op: ClassVar[str] = "LIF"
@@ -182,6 +186,7 @@ class LIF(Node):
     v_reset: np.ndarray = field(default_factory=lambda: np.zeros((), np.float32))
     gain_mode: str = "custom"
     alpha_syn: np.ndarray = field(default_factory=lambda: np.zeros((), np.float32))
+    currents: int = 1
 
 
 @dataclass(frozen=True, eq=False)

@@ -48,7 +48,7 @@ class Trace:
     latency_cycles: np.ndarray
     core_packets: np.ndarray
     readout: dict[str, np.ndarray]  # every step's membrane ``[T, B, *shape]`` of the readout populations
-    current: dict[str, np.ndarray] = field(default_factory=dict)  # final synaptic currents ``[B, *shape]`` of CUBA populations
+    current: dict[str, np.ndarray] = field(default_factory=dict)  # final synaptic currents ``[B, *shape]`` of CUBA populations (``[B, currents, *shape]`` with several)
 
 
 _ROWS = (*kernels.TALLY, "updates_active", "updates_inactive", "macs", "cycles")  # the counters in the engine's order: deliver's first
@@ -68,6 +68,9 @@ class _Layer:
         bias, zero = np.ascontiguousarray(program.bias[self.lo:self.hi], np.int64), np.zeros(size, np.int64)
         self.input_bias, self.membrane_bias = (bias, zero) if program.target.neuron.bias_target == "input" else (zero, bias)
         self.current, self.spikes = np.empty((batch, size), np.int64), np.empty((batch, size), np.int64)
+        self.decays = pop.current_decays  # one per synaptic current; () without a current state
+        self.drives = [np.empty((batch, size), np.int64) for _ in self.decays[1:]]  # J_k of currents 1, 2, ...
+        self.no_input = (np.zeros((batch, size), np.int64), np.zeros(size, np.int64)) if self.drives else ()  # currents 1, 2, ...: no dense input, no bias
         self.active = np.zeros((batch, cores), np.int64)
         self.events = tuple(np.empty(batch * size, np.int64) for _ in range(3))  # (sample, source, count) of its spikes
 
@@ -75,7 +78,8 @@ class _Layer:
 class _Machine:
     def __init__(self, program: Program, batch: int):
         self.p, self.batch = program, batch
-        self.acc = np.zeros(batch * program.neurons)  # synaptic input per neuron, kept across steps for recurrent synapses
+        self.currents = program.currents  # synaptic input slots per neuron: slot neuron * currents + k feeds current k
+        self.acc = np.zeros(batch * program.neurons * self.currents)  # synaptic input per slot, kept across steps for recurrent synapses
         t = program.target
         spec = t.neuron
         self.codes = kernels.spec_codes(spec)
@@ -88,7 +92,8 @@ class _Machine:
         self.caps = {pop.name: spec.spike_cap(pop.name in outputs) for pop in program.populations}
         self.cores = program.cores
         i64 = lambda x: np.ascontiguousarray(x, np.int64)  # noqa: E731  (one dtype per kernel argument: one compiled version)
-        self.synapse_indptr, self.synapse_target = i64(program.synapse_indptr), np.ascontiguousarray(program.synapse_target, np.int32)
+        slots = program.synapse_target if program.synapse_current is None else program.synapse_target.astype(np.int64) * self.currents + program.synapse_current
+        self.synapse_indptr, self.synapse_target = i64(program.synapse_indptr), np.ascontiguousarray(slots, np.int32)
         weight = np.ldexp(program.synapse_weight.astype(np.float64), program.synapse_shift)  # what each synapse delivers: w * 2**e
         narrow = weight.astype(np.float32)  # exact for int16 weights at every stored exponent: half the bytes per synapse
         self.weight = narrow if np.array_equal(narrow, weight) else weight
@@ -131,7 +136,7 @@ class _Machine:
             into = acc if wave == 0 else self.acc_next  # inputs arrive in their own step, population spikes after the delay
             if self.per_event:
                 (self.events_now if wave == 0 else self.events_next).append((batch_index, source, count))
-            kernels.deliver(batch_index, source, count, not self.per_event, self.synapse_indptr, self.synapse_target, self.weight, into, N,
+            kernels.deliver(batch_index, source, count, not self.per_event, self.synapse_indptr, self.synapse_target, self.weight, into, N * self.currents,
                             self.route_indptr, self.route_core, self.route_synapses, self.route_nonzero, self.route_sender,
                             self.hops_ew, self.hops_ns, self.route_ns, tally, counters[:len(kernels.TALLY)], route_ns[wave], self.route_use)
             work[wave] += sops * self.ns["sop"] + packets * self.ns["packet"]
@@ -150,18 +155,25 @@ class _Machine:
             dense_current[:, offset:offset + d.weight.shape[0]] += shifted
             counters[_MACS] += macs
             work[0] += macs * self.ns["sop"]
-        acc_view = acc.reshape(B, N)
+        acc_view = acc.reshape(B, N, self.currents)
         events = self._ordered_events() if self.per_event else None
         for wave, (pop, layer) in enumerate(zip(p.populations, self.layers), start=1):
             lo, hi = layer.lo, layer.hi
             current = layer.current
             # a population's spikes onto itself (recurrent) accumulate for the next step: the drive clears its input
-            kernels.drive(self.codes, acc_view[:, lo:hi], dense_current[:, lo:hi], layer.input_bias, current)
+            kernels.drive(self.codes, acc_view[:, lo:hi, 0], dense_current[:, lo:hi], layer.input_bias, current)
+            for k, drive in enumerate(layer.drives, start=1):
+                kernels.drive(self.codes, acc_view[:, lo:hi, k], *layer.no_input, drive)
+            registers = state.get((pop.name, "current"), ())
             if self.per_event:
-                current = state[pop.name, "current"]
-                kernels.replay(self.codes, pop.current_decay, *events, self.synapse_indptr, self.synapse_target, self.weight, lo, current)
-            elif pop.current_decay is not None:
-                kernels.currents(self.codes, pop.current_decay, state[pop.name, "current"], current)
+                for k, (decay, register) in enumerate(zip(layer.decays, registers)):
+                    kernels.replay(self.codes, decay, *events, self.synapse_indptr, self.synapse_target, self.weight, lo, register, self.currents, k)
+                current = registers[0] if len(registers) == 1 else sum(registers)
+            else:
+                for decay, register, drive in zip(layer.decays, registers, [current, *layer.drives]):
+                    kernels.currents(self.codes, decay, register, drive)
+                if layer.drives:
+                    current = current + sum(layer.drives)  # J = the sum of the currents, exact
             v = state[pop.name]
             layer.active[:] = 0
             fired = kernels.population_step(self.codes, pop.decay, layer.threshold, layer.membrane_bias, layer.cap, layer.readout, v,
@@ -211,13 +223,22 @@ def simulate(program: Program, inputs: Mapping[str, np.ndarray]) -> Trace:
         readout={pop.name: np.zeros((steps, batch, *pop.shape), np.int64) for pop in program.populations if pop.kind == "readout"},
     )
     state = {pop.name: np.zeros((batch, pop.size), np.int64) for pop in program.populations}
-    state.update({(pop.name, "current"): np.zeros((batch, pop.size), np.int64) for pop in program.populations if pop.current_decay is not None})
+    state.update({(pop.name, "current"): [np.zeros((batch, pop.size), np.int64) for _ in pop.current_decays]
+                  for pop in program.populations if pop.current_decays})
     for t in range(steps):
         spike_inputs = {n: quantized[n][t] for n, port in ports.items() if port.encoding == "spikes"}
         dense_inputs = {n: quantized[n][t] for n, port in ports.items() if port.encoding == "dense"}
         machine.step(t, spike_inputs, dense_inputs, state, out)
     out.membrane.update({pop.name: state[pop.name].reshape(batch, *pop.shape) for pop in program.populations})
-    out.current.update({pop.name: state[pop.name, "current"].reshape(batch, *pop.shape) for pop in program.populations if pop.current_decay is not None})
+    out.current.update({pop.name: _final_current(pop, state[pop.name, "current"]) for pop in program.populations if pop.current_decays})
     sender = np.where(machine.route_sender >= 0, machine.route_sender, program.cores)
     np.add.at(out.core_packets, (sender, program.route_core), machine.route_use)
     return out
+
+
+def _final_current(pop, registers: list[np.ndarray]) -> np.ndarray:
+    """A population's final currents: ``[B, *shape]``, or ``[B, currents, *shape]`` with several."""
+    batch = registers[0].shape[0]
+    if len(registers) == 1:
+        return registers[0].reshape(batch, *pop.shape)
+    return np.stack(registers, axis=1).reshape(batch, len(registers), *pop.shape)

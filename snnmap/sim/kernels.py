@@ -219,12 +219,14 @@ def deliver(event_b, event_source, event_count, synapses, indptr, target, weight
 
 
 @njit(cache=True)
-def replay(c, current_decay, event_b, event_source, event_count, indptr, target, weight, lo, i):
+def replay(c, current_decay, event_b, event_source, event_count, indptr, target, weight, lo, i, currents, current):
     """Per-event saturation over one population's current register ``i`` ``[B, n]`` (neurons
-    ``lo``..``lo + n``): start step 1b, then for each event in the given order add the source's
-    synapses onto the population, rint(weight) x count summed per target, and bound every touched
-    register; then finish step 1b. ``i`` is updated in place."""
+    ``lo``..``lo + n``, synaptic current ``current`` of ``currents`` per neuron: ``target`` holds
+    slots ``neuron * currents + k``): start step 1b, then for each event in the given order add
+    the source's synapses onto the population's current, rint(weight) x count summed per target,
+    and bound every touched register; then finish step 1b. ``i`` is updated in place."""
     n = i.shape[1]
+    first = lo * currents
     for b in range(i.shape[0]):
         for j in range(n):
             i[b, j] = _current_start(c, current_decay, i[b, j])
@@ -235,8 +237,9 @@ def replay(c, current_decay, event_b, event_source, event_count, indptr, target,
         b, source, k = event_b[e], event_source[e], event_count[e]
         count = 0
         for s in range(indptr[source], indptr[source + 1]):
-            j = target[s] - lo
-            if 0 <= j < n:
+            slot = target[s] - first
+            j = slot // currents
+            if 0 <= slot and j < n and slot - j * currents == current:
                 if not seen[j]:
                     seen[j] = True
                     touched[count] = j
