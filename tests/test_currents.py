@@ -130,3 +130,47 @@ def test_the_readme_two_current_example_runs_and_is_bit_exact_against_xylosim(ca
     block = readme[start + len("```python\n"):readme.index("```\n", start + 10)]
     exec(compile(block, "README.md", "exec"), {})
     assert capsys.readouterr().out.startswith("bit-exact: yes (")
+
+
+def _hand_network(target: Target, weights: tuple[int, int], decays: tuple[int, int], decay: int, threshold: int):
+    """One input channel into one neuron's two currents (weights[k] into current k), which feeds
+    an output neuron, as a QGraph and the Program the compiler's back half makes of it."""
+    from snnmap.compilers.partition import core_traffic, partition
+    from snnmap.compilers.placement import place
+    from snnmap.compilers.program import build_program
+    from snnmap.compilers.qgraph import InputPort, Projection, QGraph, QPopulation
+    from snnmap.compilers.synapses import NeuronIndex, build_synapses
+
+    one = lambda v: np.full((1,), v, np.int64)  # noqa: E731
+    pop = QPopulation("n", (1,), "lif", decay, one(threshold), one(0), np.ones(1), 1.0, 1.0, decays[0], 0.5, decays[1:])
+    out = QPopulation("o", (1,), "lif", decay, one(threshold), one(0), np.ones(1), 1.0, 1.0, decays[0])
+    projections = tuple(Projection(f"w{k}", f"w{k}", "x", "n", "linear", np.full((1, 1), w, np.float64), current=k) for k, w in enumerate(weights))
+    projections += (Projection("out", "out", "n", "o", "linear", np.ones((1, 1)), delay=target.neuron.synaptic_delay),)
+    qgraph = QGraph({"x": InputPort("x", (1,), "spikes")}, {"n": pop, "o": out}, projections, {"y": "o"}, target.neuron, target.name)
+    index = NeuronIndex.of(qgraph)
+    synapses = build_synapses(qgraph, index)
+    rates = np.ones(index.sources)
+    part = partition(qgraph, index, synapses, target, rates, "energy")
+    placement = place(core_traffic(part, index, rates), target.chip, slots=part.core_slot)
+    return qgraph, build_program(qgraph, index, synapses, part, placement, target)
+
+
+@pytest.mark.parametrize("target, weights, decays, decay, expected", [
+    # generic-core (leak, then add; 12-bit multiplicative decay toward zero; one saturation of the exact sum):
+    # i0 100 -> 50 -> 25 (d 2048), i1 60 -> 45 -> 33 (d 3072, 33.75 truncated), v += i0 + i1 without leak: 160, 255, 313
+    ("generic-core", (100, 60), (2048, 3072), 4096, [(100, 60, 160), (50, 45, 255), (25, 33, 313)]),
+    # xylo-audio2 (add, then leak by v >> dash; per-term saturation): i0 40 -> 20 -> 10 -> 5 (dash 1), i1 20 -> 15 -> 12 -> 9
+    # (dash 2); v: 0 + 35 = 35; 35 - 17 + 22 = 40; 40 - 20 + 14 = 34
+    ("xylo-audio2", (40, 20), (1, 2), 1, [(20, 15, 35), (10, 12, 40), (5, 9, 34)]),
+])
+def test_two_currents_decay_apart_and_sum_into_the_membrane_as_derived_by_hand(target, weights, decays, decay, expected):
+    from snnmap.reference import run_reference
+    from snnmap.sim import simulate
+
+    spec = load_target(target)
+    spec = dataclasses.replace(spec, neuron=dataclasses.replace(spec.neuron, synaptic_currents=2))
+    qgraph, program = _hand_network(spec, weights, decays, decay, threshold=1000)
+    for steps, (i0, i1, v) in enumerate(expected, start=1):
+        inputs = {"x": np.array([1.0] + [0.0] * (steps - 1), np.float32).reshape(steps, 1, 1)}
+        for run in (run_reference(qgraph, inputs), simulate(program, inputs)):
+            assert run.current["n"].ravel().tolist() == [i0, i1] and run.membrane["n"].ravel().tolist() == [v]
