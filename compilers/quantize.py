@@ -15,13 +15,15 @@ those the chip will see. The stored weight exponent is at most ``weight_exponent
 weight exponent per projection (``neuron.weight_exponent = "projection"``), e is the
 strongest projection's and every other projection p takes the smallest
 :math:`e_p \le e` at which its own largest weight still fills the range, so a weak
-projection keeps :math:`e - e_p` more bits than under one shared exponent. A CUBA layer's current
+projection keeps :math:`e - e_p` more bits than under one shared exponent; under one exponent per
+weight memory (``"memory"``) the pipeline quantizes twice, the second time raising each
+projection's exponent to the largest of its memory (``shifts``). A CUBA layer's current
 register holds :math:`M g I` (the same units as the membrane, so the weights serve both)
 and its decay is the fixed-point :math:`\alpha_{syn}`; its peak counts in the headroom. Dense (real-valued)
 inputs become ``round(x * 2**m)`` in :data:`DENSE_INPUT_BITS` bits, and their
 projections shift by ``e_p - m``. Where the current leaks the step's input before the
 membrane reads it (``current_update = "add_then_leak"``) the weights carry a further
-:math:`1/\alpha_{syn}`, and a bias the target adds to the membrane is the float bias's
+:math:`1/\alpha_{syn}` (of the current they feed, for a neuron with several), and a bias the target adds to the membrane is the float bias's
 steady state after the current's filter, :math:`g b / (1 - \alpha_{syn})`.
 On a target with mantissa formats (Loihi as Lava models it) a synapse delivers
 :math:`w \cdot 2^{e + s}` with s the input shift (so e counts from 0 above it), the threshold is
@@ -227,7 +229,7 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
     q_bias = spec.round_bias(np.clip(np.rint(np.broadcast_to(bias_units, shape) * np.broadcast_to(_channel_column(scale, shape), shape)),
                                      spec.bias_min, spec.bias_max))
     qpop = QPopulation(pop.name, shape, pop.kind, _decay(spec, pop.alpha, pop.name), column(q_threshold), q_bias.astype(np.int64),
-                       column(scale), pop.alpha, float(gain.max()), *_current_fields(spec, pop))
+                       column(scale), pop.alpha, float(base.max()), *_current_fields(spec, pop))
     return qpop, quantized
 
 
