@@ -1,7 +1,7 @@
 """The compiler: one explicit list of passes from a float Graph to a Program.
 
     fold -> lower -> retime -> check leaks -> (check fit) -> quantize -> expand synapses -> partition
-         -> (share weight exponents -> quantize -> expand synapses) -> place -> build program
+         -> check event order -> (share weight exponents -> quantize -> expand synapses) -> place -> build program
 
 The two checks refuse, before calibration, what the target cannot hold: a leak its neurons
 cannot represent, and (on a target that maps whole layers) layers that fit no core. Where a
@@ -123,6 +123,20 @@ def _check_partition(part: Partition, target: Target) -> None:
         raise PassError("a core holds more neurons than the target allows")
 
 
+def check_event_order(qgraph: QGraph, part: Partition, index: NeuronIndex) -> None:
+    """Under per-event saturation the order of a neuron's input events changes its current, and
+    the spec orders them by source; a chip fixes that order only for sources on one core (Xylo's
+    one SNN core), so a population fed by spikes from several cores is refused."""
+    if qgraph.spec.accumulation != "saturate_per_event":
+        return
+    for name in qgraph.populations:
+        sources = {p.src for p in qgraph.into(name) if p.src in qgraph.populations}
+        cores = sorted({int(c) for src in sources for c in np.unique(part.core_of[index.offsets[src]:index.offsets[src] + index.sizes[src]])})
+        if len(cores) > 1:
+            raise SnnmapError(f"population {name!r} receives spikes from {len(cores)} cores ({', '.join(map(str, cores))}); under per-event "
+                              "saturation their order is the chip's arrival order, which snnmap does not model; map its sources onto one core")
+
+
 def _check_program(program: Program) -> None:
     if program.synapse_indptr[-1] != program.synapse_target.size or program.route_indptr[-1] != program.route_core.size:
         raise PassError("the program's CSR tables are inconsistent")
@@ -132,7 +146,7 @@ def compile_graph(graph: Graph, target: Target, calibration: Mapping[str, np.nda
                   objective: Objective = "energy") -> Compiled:
     """Run every pass on ``graph`` for ``target``, calibrating on ``calibration`` ``{input: [T, B, ...]}``,
     partitioning for ``objective`` (see :mod:`snnmap.compilers.objectives`); ``progress`` shows a bar on a terminal."""
-    with tqdm(total=9 + target.whole_layers + 3 * (target.neuron.weight_exponent == "memory"), desc="compile", disable=None if progress else True, leave=False) as bar:
+    with tqdm(total=10 + target.whole_layers + 3 * (target.neuron.weight_exponent == "memory"), desc="compile", disable=None if progress else True, leave=False) as bar:
         return _run_passes(graph, target, calibration, seed, bar, objective)
 
 
@@ -168,6 +182,7 @@ def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarr
     synapses = run("expand synapses", build_synapses, qgraph, index)
     rates = source_rates(index, qgraph, integer_run, calibration)
     part = run("partition", partition, qgraph, index, synapses, target, rates, objective, check=lambda p: _check_partition(p, target))
+    run("check event order", check_event_order, qgraph, part, index)
     if target.neuron.weight_exponent == "memory":  # each weight memory holds one exponent: the largest its projections need
         slots = np.arange(part.cores) if part.core_slot is None else part.core_slot
         shifts = run("share weight exponents", shared_shifts, qgraph, part.core_of, index.offsets, target.core_budget(slots))

@@ -250,3 +250,19 @@ def test_hidden_layers_share_the_hidden_pool_and_outputs_take_the_output_pool(rn
     program = compiled.program
     assert program.cores == 2 and list(compiled.partition.core_slot) == [0, 1]
     assert [b.neurons_per_core for b in program.core_budgets()] == [1000, 8]
+
+
+def test_per_event_saturation_refuses_a_layer_fed_from_two_cores(rng):
+    """Two hidden layers on two hidden pools both feed the outputs: the order of their events is
+    no longer the one the spec fixes, so the compile stops with one line."""
+    xylo = load_target("xylo-audio2")
+    hidden, output = xylo.groups
+    small = dataclasses.replace(hidden, count=2, core=dataclasses.replace(hidden.core, neurons_per_core=40))
+    two_pools = dataclasses.replace(xylo, groups=(small, output), chip=dataclasses.replace(xylo.chip, cores_per_chip=3, cores_per_tile=3))
+    w = lambda *shape: (rng.standard_normal(shape) / np.sqrt(shape[1])).astype(np.float32)  # noqa: E731
+    graph = Graph({"x": ir.Input((4,)), "fa": ir.Linear(w(30, 4)), "a": _cuba(rng), "fb": ir.Linear(w(30, 4)), "b": _cuba(rng),
+                   "oa": ir.Linear(w(2, 30)), "ob": ir.Linear(w(2, 30)), "output": _cuba(rng), "y": ir.Output()},
+                  [Edge("x", "fa"), Edge("fa", "a"), Edge("x", "fb"), Edge("fb", "b"), Edge("a", "oa"), Edge("b", "ob"),
+                   Edge("oa", "output"), Edge("ob", "output"), Edge("output", "y")])
+    with pytest.raises(SnnmapError, match="population 'output' receives spikes from 2 cores \\(0, 1\\); under per-event saturation"):
+        compile_graph(graph, two_pools, {"x": rng.integers(0, 4, (10, 1, 4)).astype(np.float32)})
