@@ -48,10 +48,22 @@ counterpart and is an error.
 Norse's LIFCell is a CubaLIF whose membrane reads the current of the step before; its
 export carries no such delay, so it imports with snnTorch's order (see the README's NIR
 section).
+
+Rockpool 3.x's ``to_nir`` writes parameters that NIR's equations do not turn into Rockpool's
+own dynamics, and no dt. A graph is read as Rockpool's when its neuron nodes carry the names
+Rockpool's modules give them (``1_LIFTorch``, ``3_LIFNeuronTorch``, ``ExpSynTorch``) and every
+r is ``tau exp(-dt/tau) / dt`` for one dt (how Rockpool writes r: the dt comes back from it,
+see :func:`rockpool_dt`), with w_in = 1, v_leak = v_reset = 0; then, with alpha = exp(-dt/tau_mem)
+and beta = exp(-dt/tau_syn) (``exact``), a CubaLIF (``LIFTorch``: ``i = beta (i + x)``,
+``v = alpha v + i``) has alpha_syn = beta and gain = beta, a LIF (``LIFNeuronTorch``:
+``v = alpha v + x``) gain 1, an LI (``ExpSynTorch``: ``i = beta (i + x)``) gain beta. Rockpool
+resets by subtracting the threshold, with many spikes a step: a subtract-reset target's
+firing (the float IR resets to v_reset = 0). Rockpool's export drops a neuron's bias.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import graphlib
 import json
@@ -72,6 +84,8 @@ DEFAULT_DT = 1e-4
 Discretisation = Literal["euler", "exact"]
 DISCRETISATIONS: tuple[str, ...] = get_args(Discretisation)
 MAXPOOL_THRESHOLD = 0.5
+ROCKPOOL_TAU = {"LIFTorch": "tau_mem", "LIFNeuronTorch": "tau", "ExpSynTorch": "tau"}  # Rockpool module -> the tau its r is made of
+ROCKPOOL_NODES = {"LIFTorch": "CubaLIF", "LIFNeuronTorch": "LIF", "ExpSynTorch": "LI"}  # the NIR node each module exports
 READOUTS = ("LI", "I", "CubaLI")  # neurons without spikes: their output is the membrane
 NEURONS = ("LIF", "IF", "CubaLIF", "Threshold", *READOUTS)
 SUPPORTED = ("Input", "Output", "Affine", "Linear", "Conv1d", "Conv2d", "Flatten", "SumPool2d", "AvgPool2d",
@@ -277,7 +291,11 @@ def _convert(data: Any, dt: float | None, discretisation: str | None, where: str
         kind = data.get("type") if isinstance(data, Mapping) else type(data).__name__
         raise NIRError(f"{where}: the top node is {kind}, not a NIRGraph")
     info = _snnmap_record(data.get("metadata") or {}, where)
-    recorded = (info.get("dt"), info.get("discretisation"))
+    with _reading(where):
+        nodes, edges = _flatten_graph(data)
+        rockpool = None if info else rockpool_dt(nodes)
+    recorded = (info.get("dt"), info.get("discretisation")) if rockpool is None else (rockpool, "exact")
+    writer = "snnmap" if rockpool is None else "Rockpool"
     given_dt = dt
     dt = float(recorded[0] if dt is None and recorded[0] is not None else DEFAULT_DT if dt is None else dt)
     discretisation = discretisation or recorded[1] or "euler"
@@ -286,15 +304,11 @@ def _convert(data: Any, dt: float | None, discretisation: str | None, where: str
         warnings.warn(f"{where} records no time step; assuming dt={dt:g} s ({discretisation}); pass --dt (and --discretisation) "
                       "with the step the network was trained at, or every leak is wrong", stacklevel=3)
     if recorded[0] is not None and (float(recorded[0]), recorded[1]) != (dt, discretisation):
-        warnings.warn(f"{where} was exported by snnmap with dt={float(recorded[0]):g} ({recorded[1]}); reading it with "
+        warnings.warn(f"{where} was exported by {writer} with dt={float(recorded[0]):g} ({recorded[1]}); reading it with "
                       f"dt={dt:g} ({discretisation}) changes every leak", stacklevel=3)
         info.pop("metadata", None)
-    try:
-        graph = _Builder(*_flatten_graph(data), dt, discretisation, info).build()
-    except (NIRError, IRError) as exc:
-        raise NIRError(f"{where}: {exc}") from None
-    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
-        raise NIRError(f"{where}: malformed NIR graph ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+    with _reading(where):
+        graph = _Builder(nodes, edges, dt, discretisation, info, rockpool=rockpool is not None).build()
     names = list(info.get("nodes", []))
     order = names if sorted(names) == sorted(graph.nodes) else list(graph.nodes)
     rank = {name: i for i, name in enumerate(order)}
@@ -304,6 +318,52 @@ def _convert(data: Any, dt: float | None, discretisation: str | None, where: str
         edges = recorded_edges
     metadata = info.get("metadata", {"frontend": "nir", "model": model, "dt": dt, "discretisation": discretisation})
     return Graph({name: graph.nodes[name] for name in order}, edges, metadata)
+
+
+@contextlib.contextmanager
+def _reading(where: str):
+    """Errors met while reading the graph as one-line NIRErrors naming ``where``."""
+    try:
+        yield
+    except (NIRError, IRError) as exc:
+        raise NIRError(f"{where}: {exc}") from None
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+        raise NIRError(f"{where}: malformed NIR graph ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+
+
+def rockpool_dt(nodes: Mapping[str, dict]) -> float | None:
+    """The time step of a graph Rockpool's ``to_nir`` wrote (flattened node dicts), else None.
+
+    Every neuron node is named after the Rockpool module that exports it (the last part of
+    its name ends in ``LIFTorch``, ``LIFNeuronTorch`` or ``ExpSynTorch``, of the NIR type that
+    module writes), with w_in = 1 and v_leak = v_reset = 0, and every r is ``tau exp(-u) / dt``
+    with u = dt / tau: so ``u e^u = 1 / r``, u is Lambert's W of 1 / r, and dt = tau u must
+    come out the same for all. Rounded to 6 significant digits (a float32 r holds about 7).
+    """
+    taus, rs = [], []
+    for name, node in nodes.items():
+        if node["type"] not in NEURONS:
+            continue
+        module = next((m for m in ROCKPOOL_TAU if name.rsplit(".", 1)[-1].endswith(m)), None)
+        if module is None or node["type"] != ROCKPOOL_NODES[module]:
+            return None
+        fields = ((ROCKPOOL_TAU[module], None), ("r", None), ("w_in", 1.0), ("v_leak", 0.0), ("v_reset", 0.0))
+        try:
+            tau, r, w_in, v_leak, v_reset = (np.asarray(_plain(node.get(field, default)), np.float64) for field, default in fields)
+        except (TypeError, ValueError):
+            return None
+        if not (np.all(w_in == 1) and np.all(v_leak == 0) and np.all(v_reset == 0) and np.all((tau > 0) & (r > 0) & np.isfinite(tau * r))):
+            return None
+        tau, r = np.broadcast_arrays(tau, r)
+        taus.append(tau.ravel())
+        rs.append(r.ravel())
+    if not taus:
+        return None
+    from scipy.special import lambertw
+
+    steps = np.concatenate(taus) * lambertw(1.0 / np.concatenate(rs)).real
+    dt = float(np.median(steps))
+    return float(f"{dt:.6g}") if dt > 0 and np.allclose(steps, dt, rtol=1e-5, atol=0) else None
 
 
 def _snnmap_record(metadata: Mapping, where: str) -> dict:
@@ -324,8 +384,9 @@ def _snnmap_record(metadata: Mapping, where: str) -> dict:
 class _Builder:
     """NIR node dicts -> IR nodes: check the structure, rewrite the patterns, convert in order."""
 
-    def __init__(self, nodes: dict[str, dict], edges: list[tuple[str, str]], dt: float, discretisation: Discretisation, info: dict):
-        self.nodes, self.dt, self.discretisation, self.info = nodes, dt, discretisation, info
+    def __init__(self, nodes: dict[str, dict], edges: list[tuple[str, str]], dt: float, discretisation: Discretisation, info: dict,
+                 rockpool: bool = False):
+        self.nodes, self.dt, self.discretisation, self.info, self.rockpool = nodes, dt, discretisation, info, rockpool
         for a, b in edges:
             for end in (a, b):
                 if end not in nodes:
@@ -563,14 +624,14 @@ class _Builder:
         leak = alpha_syn = zeros
         if kind in ("LIF", "LI"):
             alpha, leak = alpha_of(tau("tau"), self.dt, self.discretisation), p("v_leak", 0.0)
-            gain = (1 - alpha) * p("r")
+            gain = (alpha if kind == "LI" else ones) if self.rockpool else (1 - alpha) * p("r")
         elif kind in ("IF", "I"):
             alpha, gain = ones, self.dt * p("r")
         elif kind in ("CubaLIF", "CubaLI"):
             alpha_syn = alpha_of(tau("tau_syn"), self.dt, self.discretisation)
             alpha_syn = np.where(np.abs(alpha_syn) <= 1e-6, 0.0, alpha_syn)
             alpha, leak = alpha_of(tau("tau_mem"), self.dt, self.discretisation), p("v_leak", 0.0)
-            gain = (1 - alpha) * p("r") * (1 - alpha_syn) * p("w_in", 1.0)
+            gain = alpha_syn if self.rockpool else (1 - alpha) * p("r") * (1 - alpha_syn) * p("w_in", 1.0)
         else:
             alpha, gain = zeros, ones
         gain = gain * p("_scale", 1.0)
