@@ -4,7 +4,7 @@ The frameworks fire on ``v > threshold`` (snnTorch, Norse) where snnmap fires on
 the networks here use random real-valued weights, and the snnTorch test checks that no
 membrane lands exactly on a threshold, the one case where the two would differ. snnTorch
 Leaky layers use reset "zero": NIR has no subtractive reset (snnTorch exports "subtract"
-as a reset to 0 all the same).
+as a reset to 0 all the same). Rockpool's exports are checked in ``tests/test_rockpool.py``.
 """
 
 from itertools import pairwise
@@ -298,3 +298,14 @@ def test_sinabs_iaf_and_lif_spike_like_sinabs(rng):
         theirs = net(torch.from_numpy(x[:, 0])).numpy()
     assert theirs.sum() > 10
     np.testing.assert_array_equal(run_graph(graph, {"input": x}).outputs["output"][:, 0], theirs)
+
+
+LAVA_DL_MISSING = ("lava-dl cannot be installed on Python 3.11: its releases (0.4.0, 0.5.0, 0.6.0) require Python < 3.11, "
+                   "and 0.6.0 also lava-nc 0.10.0, numpy < 2 and torch < 2.4; nor does 0.6.0 export NIR (it writes netx HDF5)")
+
+
+def test_lava_dl_export():
+    """Lava-DL is on NIR's list of writers, but no release installs beside snnmap's Python 3.11
+    and torch 2.13, and the last one has no NIR export: the skip says so under ``-ra``."""
+    lava_dl = pytest.importorskip("lava.lib.dl", reason=LAVA_DL_MISSING)
+    pytest.skip(f"lava-dl is importable here ({lava_dl.__file__}), but 0.6.0, the release last checked, writes netx HDF5, not NIR")
