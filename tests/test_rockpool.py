@@ -26,12 +26,13 @@ from snnmap.compilers.lower import lower
 from snnmap.compilers.pipeline import input_encodings
 from snnmap.frontends.nir import from_nir, read_nir
 from snnmap.hw_models import load_target
+from snnmap.interpreter import run_graph
 from snnmap.reference import run_float
 from snnmap.sim import simulate
 
 try:
     from rockpool.nn.combinators import Sequential
-    from rockpool.nn.modules import LIFNeuronTorch, LIFTorch, LinearTorch, to_nir
+    from rockpool.nn.modules import ExpSynTorch, LIFNeuronTorch, LIFTorch, LinearTorch, to_nir
 except ImportError as exc:
     ROCKPOOL_MISSING = f"rockpool cannot be imported ({exc}); install it with pip install --no-deps rockpool==3.1.0"
 else:
@@ -130,6 +131,22 @@ def test_rockpool_export_imports_with_its_dt_and_spikes_like_rockpool(neuron, rn
         np.testing.assert_array_equal(ours[name], theirs[name], err_msg=f"spike counts of {name}")
     as_nir = from_nir(rename(exported, "_net"), dt=1e-3, discretisation="exact")
     assert not np.array_equal(float_spikes(as_nir, x)[hidden + "_net"], theirs[hidden])
+
+
+@needs_rockpool
+def test_rockpool_exp_syn_imports_as_a_readout_that_filters_as_rockpool(rng):
+    """``ExpSynTorch`` (i = beta (i + x)) exports as an LI and imports as a readout with alpha =
+    gain = beta; its membrane is Rockpool's synaptic current, step for step."""
+    torch.manual_seed(0)
+    net = Sequential(LinearTorch((8, 3), has_bias=False), ExpSynTorch(3, tau=0.01, dt=1e-3))
+    graph = from_nir(to_nir(net, torch.zeros(1, 1, 8)))
+    readout = graph.nodes["1_ExpSynTorch"]
+    np.testing.assert_allclose((readout.alpha, readout.gain), (np.exp(-0.1), np.exp(-0.1)), rtol=1e-6)
+    x = (rng.random((50, 2, 8)) < 0.3).astype(np.float32)
+    with torch.no_grad():
+        theirs = net(torch.from_numpy(np.ascontiguousarray(x.transpose(1, 0, 2))))[0].numpy().transpose(1, 0, 2)
+    assert np.abs(theirs).max() > 1
+    np.testing.assert_allclose(run_graph(graph, {"input": x}).outputs["output"], theirs, rtol=1e-5, atol=1e-5)
 
 
 @needs_rockpool
