@@ -145,7 +145,7 @@ def run_float(network: SpikingGraph, inputs: Mapping[str, np.ndarray], spec: Neu
     def neurons(name, pop):
         gain, threshold, bias = (torch.from_numpy(a) for a in (pop.gain, pop.v_threshold, pop.bias))
         cap = 1 if spec is None or pop.kind == "pool" else spec.spike_cap(name in outputs)
-        subtract = spec is not None and spec.reset == "subtract" and pop.kind != "pool"
+        subtract = spec is not None and spec.reset == "subtract" and pop.kind == "lif"  # a readout never fires (threshold +inf)
         state = {"v": 0.0, "i": 0.0}
         peak[name] = np.zeros(pop.shape[0])
         channel_max = lambda x: x.abs().transpose(0, 1).reshape(pop.shape[0], -1).amax(dim=1).numpy()  # noqa: E731

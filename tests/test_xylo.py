@@ -266,3 +266,18 @@ def test_per_event_saturation_refuses_a_layer_fed_from_two_cores(rng):
                    Edge("oa", "output"), Edge("ob", "output"), Edge("output", "y")])
     with pytest.raises(SnnmapError, match="population 'output' receives spikes from 2 cores \\(0, 1\\); under per-event saturation"):
         compile_graph(graph, two_pools, {"x": rng.integers(0, 4, (10, 1, 4)).astype(np.float32)})
+
+
+def test_a_readout_under_subtract_reset_calibrates_to_finite_peaks(rng):
+    """A readout never fires (threshold +inf): the float run under a subtract-reset target must not
+    reset it (0 spikes x inf would make its membrane and calibration peak NaN)."""
+    from snnmap.compilers.lower import lower
+    from snnmap.reference import run_float
+
+    f = lambda v: np.asarray(v, np.float32)  # noqa: E731
+    graph = Graph({"x": ir.Input((4,)), "fc": ir.Linear(rng.standard_normal((3, 4)).astype(np.float32)), "hidden": _cuba(rng),
+                   "fc_out": ir.Linear(rng.standard_normal((2, 3)).astype(np.float32)), "out": ir.LI(f(0.5), f(1.0), alpha_syn=f(0.5)),
+                   "y": ir.Output()},
+                  [Edge("x", "fc"), Edge("fc", "hidden"), Edge("hidden", "fc_out"), Edge("fc_out", "out"), Edge("out", "y")])
+    run = run_float(lower(graph), {"x": rng.integers(0, 3, (20, 2, 4)).astype(np.float32)}, load_target("xylo-audio2").neuron)
+    assert np.isfinite(run.readout["out"]).all() and np.isfinite(run.peak_membrane["out"]).all() and run.peak_membrane["out"].max() > 0
