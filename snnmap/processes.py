@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import importlib
 import os
 import signal
 import sys
@@ -28,3 +29,14 @@ def die_with_parent(parent: int) -> None:
         os._exit(1)
 
     threading.Thread(target=watch, name="snnmap-parent-watch", daemon=True).start()
+
+
+def init_worker(parent: int, initializer: str, *args) -> None:
+    """Pool initializer: ignore SIGINT and leave with ``parent`` first, before anything heavy is
+    imported (a worker still importing torch would outlive a killed parent), then run
+    ``initializer`` ("module:function") with ``args``. Pass it with the initializer's name, so
+    that unpickling it imports only this module."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent)
+    module, _, function = initializer.partition(":")
+    getattr(importlib.import_module(module), function)(*args)

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import signal
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from snnmap.errors import SnnmapError
-from snnmap.processes import die_with_parent
+from snnmap.processes import init_worker
 from snnmap.verify import Verdict, combine
 
 _WORKER: dict[str, Any] = {}  # a worker's program, qgraph, comparison function and dataset root
@@ -59,10 +58,8 @@ def _load(outdir: str, against: str, root: str, details: bool = False) -> None:
                    layers=[pop.name for pop in program.populations], size=grid_size(root), details=details)
 
 
-def _init_worker(outdir: str, against: str, root: str, threads: int, parent: int, details: bool = False) -> None:
-    """Pool initializer: ignore SIGINT, leave with the parent, ``threads`` torch threads, load the program."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    die_with_parent(parent)
+def _init_worker(outdir: str, against: str, root: str, threads: int, details: bool = False) -> None:
+    """A worker's set-up (after :func:`snnmap.processes.init_worker`): ``threads`` torch threads, load the program."""
     import torch
 
     torch.set_num_threads(threads)
@@ -175,7 +172,8 @@ def _run(outdir: str | Path, root: str | Path, tasks: list, against: str, worker
         else:
             threads = max(1, (os.cpu_count() or 1) // count)
             context = multiprocessing.get_context("spawn")  # a fresh interpreter: no forked torch or tqdm threads
-            with context.Pool(count, initializer=_init_worker, initargs=(str(outdir), against, str(root), threads, os.getpid(), details)) as pool:
+            setup = (os.getpid(), f"{__name__}:_init_worker", str(outdir), against, str(root), threads, details)
+            with context.Pool(count, initializer=init_worker, initargs=setup) as pool:
                 for result in pool.imap_unordered(_verify_sequence, tasks):
                     results.append(result)
                     bar.update(steps(result))
