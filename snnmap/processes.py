@@ -35,8 +35,21 @@ def init_worker(parent: int, initializer: str, *args) -> None:
     """Pool initializer: ignore SIGINT and leave with ``parent`` first, before anything heavy is
     imported (a worker still importing torch would outlive a killed parent), then run
     ``initializer`` ("module:function") with ``args``. Pass it with the initializer's name, so
-    that unpickling it imports only this module."""
+    that unpickling it imports only this module; a task calls :func:`check_worker` first."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(parent)
     module, _, function = initializer.partition(":")
-    getattr(importlib.import_module(module), function)(*args)
+    try:
+        getattr(importlib.import_module(module), function)(*args)
+    except Exception as exc:  # a pool would restart a worker whose initializer raised, forever: its first task raises it instead
+        global _SETUP_ERROR
+        _SETUP_ERROR = exc
+
+
+_SETUP_ERROR: Exception | None = None
+
+
+def check_worker() -> None:
+    """Raise, in a task, the error this worker's initializer met (see :func:`init_worker`)."""
+    if _SETUP_ERROR is not None:
+        raise _SETUP_ERROR

@@ -45,7 +45,7 @@ class Verdict:
     def line(self) -> str:
         """``bit-exact: yes|no (...)`` plus, on a mismatch, a ``first mismatch:`` line."""
         if self.sequences is None:
-            over = f"{self.steps} timesteps x {self.batch} samples"
+            over = f"{self.steps:,} timestep{'s' if self.steps != 1 else ''} x {self.batch:,} sample{'s' if self.batch != 1 else ''}"
         else:
             over = f"{self.steps:,} frames in {self.sequences:,} sequence{'s' if self.sequences != 1 else ''}"
             over += f", at most {self.cap:,} frames each" if self.cap is not None else ""

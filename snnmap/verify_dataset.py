@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from snnmap.errors import SnnmapError
-from snnmap.processes import init_worker
+from snnmap.processes import check_worker, init_worker
 from snnmap.verify import Verdict, combine
 
 _WORKER: dict[str, Any] = {}  # a worker's program, qgraph, comparison function and dataset root
@@ -74,6 +74,7 @@ def _verify_sequence(task: tuple[int, dict, int | None]) -> tuple[int, str, Verd
     from snnmap.sim import simulate
     from snnmap.verify import compare
 
+    check_worker()
     index, entry, cap = task
     w = _WORKER
     lidar, kinematics = load_sequence(w["root"], entry, w["size"]).inputs()

@@ -153,9 +153,9 @@ def test_a_frames_file_shorter_than_the_default_is_used_whole(compiled, tmp_path
                               "-o", tmp_path / "out"], capsys)
     assert code == 0 and "20 frames simulated" in out
     code, line = verdict_line(["verify", compiled, "--input", tmp_path / "short.npz"], capsys)
-    assert code == 0 and "over 20 timesteps x 1 samples" in line
+    assert code == 0 and "over 20 timesteps x 1 sample" in line
     code, line = verdict_line(["verify", compiled], capsys)
-    assert code == 0 and "over 32 timesteps x 1 samples" in line
+    assert code == 0 and "over 32 timesteps x 1 sample" in line
 
 
 def _children(pid: int) -> list[int]:
