@@ -219,3 +219,18 @@ def test_compile_on_a_dataset_cuts_every_sequence_and_drops_none(compiled, datas
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and not (tmp_path / "out").exists()
     assert "the shortest of its 3 sequences has 197 frames, fewer than the 200 asked for" in err and "pass --calibration-frames 197 or fewer" in err
+
+
+def test_a_worker_whose_setup_fails_reports_it_in_its_first_task(tmp_path):
+    """A pool restarts a worker whose initializer raised, forever; snnmap's workers keep the error
+    and raise it in their first task, so the command ends with it instead of hanging."""
+    import multiprocessing
+
+    from snnmap.errors import SnnmapError
+    from snnmap.processes import init_worker
+    from snnmap.verify_dataset import _verify_sequence
+
+    setup = (os.getpid(), "snnmap.verify_dataset:_init_worker", str(tmp_path / "missing"), "reference", str(tmp_path), 1)
+    with multiprocessing.get_context("spawn").Pool(1, initializer=init_worker, initargs=setup) as pool:
+        with pytest.raises(SnnmapError, match="missing"):
+            pool.apply(_verify_sequence, ((0, {}, None),))
