@@ -1,17 +1,21 @@
-"""Compile time and peak memory: the paper's network and a generated >= 1 M neuron,
->= 100 M synapse network.
+"""Compile time per pass, growth and peak memory: the paper's network and a generated
+network at three sizes, the largest >= 1 M neurons and >= 100 M synapses.
 
-Usage: python benchmarks/compile_scale.py [--case paper|large|both]
+Usage: python benchmarks/compile_scale.py [--case paper|large|both] [--sizes 80,113,160]
 
-Each case runs in a fresh subprocess so that its peak resident memory (ru_maxrss) is its
-own. The large network is three 3x3 convolutions (1->16->16->16 channels) on a 160x160
-spike image: 1,228,800 neurons and 121.8 M synapses; it needs about 1,300 cores, so it
-compiles for generic-core (up to 16 chips).
+Each compile runs in a fresh subprocess so that its peak resident memory (ru_maxrss) is its
+own. The generated network is three 3x3 convolutions (1->16->16->16 channels) on a
+size x size spike image; at 160 it has 1,228,800 neurons and 121.8 M synapses and needs
+about 1,300 cores, so it compiles for generic-core (up to 16 chips). Every step of the
+pipeline is timed (the passes and, between them, the float and integer reference runs);
+a step's growth exponent is the least-squares slope of log time against log synapses over
+the sizes.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import resource
 import subprocess
@@ -19,6 +23,10 @@ import sys
 import time
 
 import numpy as np
+
+# The functions compile_graph calls, in order; each is timed where the pipeline module looks it up.
+STEPS = ("fold", "lower", "retime", "check_leaks", "run_float", "quantize", "run_reference", "quantization_summary", "build_synapses",
+         "source_rates", "partition", "core_traffic", "place", "cnn_macs", "build_program")
 
 
 def large_graph(size: int = 160, channels: int = 16, seed: int = 0):
@@ -39,8 +47,25 @@ def large_graph(size: int = 160, channels: int = 16, seed: int = 0):
     return Graph(nodes, edges)
 
 
-def run_case(case: str) -> dict:
-    from snnmap.compilers.pipeline import compile_graph
+def _peak_gib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
+
+
+def _timed(steps: dict, name: str, function):
+    """``function``, adding its seconds to ``steps[name]`` and the peak memory after it to ``steps[name + ' peak']``."""
+    @functools.wraps(function)
+    def wrapper(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return function(*args, **kwargs)
+        finally:
+            steps[name] = steps.get(name, 0.0) + time.perf_counter() - start
+            steps[f"{name} peak"] = _peak_gib()
+    return wrapper
+
+
+def run_case(case: str, size: int) -> dict:
+    from snnmap.compilers import pipeline
     from snnmap.hw_models import load_target
 
     if case == "paper":
@@ -50,29 +75,59 @@ def run_case(case: str) -> dict:
 
         graph, calibration = from_torch(load_model(bundled(MODEL))), load_frames()[0]
     else:
-        graph = large_graph()
-        calibration = {"image": (np.random.default_rng(1).random((4, 1, 1, 160, 160)) < 0.1).astype(np.float32)}
+        graph = large_graph(size)
+        calibration = {"image": (np.random.default_rng(1).random((4, 1, 1, size, size)) < 0.1).astype(np.float32)}
+    steps: dict[str, float] = {}
+    for name in STEPS:
+        setattr(pipeline, name, _timed(steps, name, getattr(pipeline, name)))
     start = time.perf_counter()
-    compiled = compile_graph(graph, load_target("generic-core"), calibration)
+    compiled = pipeline.compile_graph(graph, load_target("generic-core"), calibration)
     seconds = time.perf_counter() - start
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
-    return {"case": case, "neurons": compiled.program.neurons, "synapses": compiled.synapses.count, "cores": compiled.program.cores,
-            "chips": compiled.placement.n_chips, "seconds": seconds, "peak_gib": peak}
+    return {"case": case, "size": size, "neurons": compiled.program.neurons, "synapses": compiled.synapses.count,
+            "cores": compiled.program.cores, "chips": compiled.placement.n_chips, "seconds": seconds, "peak_gib": _peak_gib(), "steps": steps}
+
+
+def _child(case: str, size: int) -> dict:
+    out = subprocess.run([sys.executable, __file__, "--case", case, "--size", str(size), "--child"], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _summary(r: dict) -> str:
+    return (f"{r['case']:>5} {r['size']:>4}: {r['neurons']:>10,} neurons {r['synapses']:>12,} synapses -> {r['cores']:,} cores on "
+            f"{r['chips']} chip(s): compile {r['seconds']:.1f} s, peak memory {r['peak_gib']:.2f} GiB")
+
+
+def growth(runs: list[dict]) -> str:
+    """A table of every step's seconds at each size, its growth exponent and the peak memory after it."""
+    logs = np.log([r["synapses"] for r in runs])
+    header = " | ".join(f"{r['size']} ({r['synapses'] / 1e6:.1f} M syn.) s" for r in runs)
+    lines = [f"| step | {header} | exponent | peak after (GiB, largest) |", "|---|" + "---:|" * (len(runs) + 2)]
+    for name in (*STEPS, "total"):
+        seconds = [r["seconds"] if name == "total" else r["steps"].get(name, 0.0) for r in runs]
+        slope = np.polyfit(logs, np.log(np.maximum(seconds, 1e-6)), 1)[0] if len(runs) > 1 else float("nan")
+        peak = runs[-1]["peak_gib"] if name == "total" else runs[-1]["steps"].get(f"{name} peak", float("nan"))
+        lines.append(f"| {name} | " + " | ".join(f"{s:.3f}" for s in seconds) + f" | {slope:.2f} | {peak:.2f} |")
+    return "\n".join(lines)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--case", choices=("paper", "large", "both"), default="both")
+    parser.add_argument("--sizes", default="80,113,160", help="image sizes of the generated network, comma-separated")
+    parser.add_argument("--size", type=int, default=160, help=argparse.SUPPRESS)
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        print(json.dumps(run_case(args.case)))
+        print(json.dumps(run_case(args.case, args.size)))
         return
-    for case in (("paper", "large") if args.case == "both" else (args.case,)):
-        out = subprocess.run([sys.executable, __file__, "--case", case, "--child"], capture_output=True, text=True, check=True)
-        r = json.loads(out.stdout.strip().splitlines()[-1])
-        print(f"{r['case']:>5}: {r['neurons']:>10,} neurons {r['synapses']:>12,} synapses -> {r['cores']:,} cores on {r['chips']} chip(s): "
-              f"compile {r['seconds']:.1f} s, peak memory {r['peak_gib']:.2f} GiB  (goal < 120 s, < 8 GB)")
+    if args.case in ("paper", "both"):
+        print(_summary(_child("paper", 0)))
+    if args.case in ("large", "both"):
+        runs = [_child("large", int(size)) for size in args.sizes.split(",")]
+        for r in runs:
+            print(_summary(r))
+        print(growth(runs))
+        print("goals: the largest in < 30 s and < 3 GB (2.79 GiB) peak; every step's exponent <= 1.1")
 
 
 if __name__ == "__main__":

@@ -65,29 +65,50 @@ def partition_order(qgraph: QGraph, index: NeuronIndex) -> np.ndarray:
 
 
 def _fan_in(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Fan-in rows in partition order: ``(indptr [N+1], sources)``; dense inputs count as
-    sources with ids ``S + k``."""
-    rows = [position[synapses.target]]
-    sources = [np.repeat(np.arange(index.sources, dtype=np.int32), np.diff(synapses.indptr))]
-    dense_offset = index.sources
+    """Fan-in rows in partition order: ``(indptr [N+1], sources)``, each row's sources in
+    increasing id; dense inputs count as sources with ids ``S + k``. One in-place sort of
+    ``row << bits | source`` keys, built and read back in chunks."""
+    bits = int(index.sources + sum(port.size for port in qgraph.inputs.values() if port.encoding == "dense") - 1).bit_length()
+    dense = list(_dense_projections(qgraph, index))
+    key = np.empty(synapses.count + sum(p.weight.size for p, _ in dense), np.int64)
+    for lo, hi in _chunks(synapses.indptr):
+        span = slice(synapses.indptr[lo], synapses.indptr[hi])
+        np.left_shift(position[synapses.target[span]], np.int64(bits), out=key[span])
+        key[span] |= np.repeat(np.arange(lo, hi, dtype=np.int64), np.diff(synapses.indptr[lo:hi + 1]))
+    cursor = synapses.count
+    for p, offset in dense:
+        out, columns = p.weight.shape
+        cols = np.arange(columns) if p.src_index is None else p.src_index
+        block = (position[np.arange(out) + index.offsets[p.dst]].astype(np.int64)[:, None] << bits | (cols + offset)[None, :]).ravel()
+        key[cursor:cursor + block.size] = block
+        cursor += block.size
+    key.sort()
+    indptr = np.searchsorted(key, np.arange(index.neurons + 1, dtype=np.int64) << bits)
+    sources = np.empty(key.size, np.int32)
+    for start in range(0, key.size, _CHUNK):
+        np.bitwise_and(key[start:start + _CHUNK], (1 << bits) - 1, out=sources[start:start + _CHUNK], casting="unsafe")
+    return indptr, sources
+
+
+_CHUNK = 1 << 18  # entries per chunk of a per-synapse temporary (a few MB: in cache)
+
+
+def _chunks(indptr: np.ndarray):
+    """``(lo, hi)`` ranges of CSR rows holding about ``_CHUNK`` entries each."""
+    bounds = np.unique(np.append(np.searchsorted(indptr, np.arange(0, indptr[-1], _CHUNK), side="right") - 1, indptr.size - 1))
+    return zip(bounds[:-1].tolist(), bounds[1:].tolist())
+
+
+def _dense_projections(qgraph: QGraph, index: NeuronIndex):
+    """``(projection, id of its input's first column)`` of every dense input projection; input ids start at ``S``."""
+    offset = index.sources
     for name, port in qgraph.inputs.items():
         if port.encoding != "dense":
             continue
         for p in qgraph.projections:
             if p.src == name:
-                out, columns = p.weight.shape
-                cols = np.arange(columns) if p.src_index is None else p.src_index
-                targets = np.arange(out) + index.offsets[p.dst]
-                rows.append(np.repeat(position[targets], columns))
-                sources.append(np.tile(cols + dense_offset, out).astype(np.int32))
-        dense_offset += port.size
-    rows = rows[0] if len(rows) == 1 else np.concatenate(rows)
-    sources = sources[0] if len(sources) == 1 else np.concatenate(sources)
-    order = np.argsort(rows, kind="stable")
-    indptr = np.zeros(index.neurons + 1, np.int64)
-    np.cumsum(np.bincount(rows, minlength=index.neurons), out=indptr[1:])
-    del rows
-    return indptr, sources[order]
+                yield p, offset
+        offset += port.size
 
 
 def _layer_of(qgraph: QGraph, index: NeuronIndex, neuron: int) -> tuple[str, int]:
