@@ -311,6 +311,9 @@ def _local_search(
     abs_r = np.abs(grid_r[:, None] - grid_r[None, :])
     block = int(np.clip(_BLOCK_ELEMENTS // n_slots, _MIN_BLOCK, _MAX_BLOCK))
     width = n_cols + n_rows
+    tiles, tile_of_slot = np.unique(col_of_slot * n_rows + row_of_slot, return_inverse=True)
+    tile_col, tile_row = tiles // n_rows, tiles % n_rows
+    tile_to_slot = ew * np.abs(tile_col[:, None] - col_of_slot[None, :]) + ns * np.abs(tile_row[:, None] - row_of_slot[None, :])  # D[tile, tile of slot]
 
     passes = swaps = 0
     while iterations is None or passes < iterations:
@@ -332,18 +335,18 @@ def _local_search(
             rows = order[lo : lo + block]
             b = len(rows)
             sa = slot_of_core[rows]
-            ca, ra = col_of_slot[sa], row_of_slot[sa]  # (B,) position of the block's cores
+            ca, ra, ta = col_of_slot[sa], row_of_slot[sa], tile_of_slot[sa]  # (B,) position and tile of the block's cores
             items = item_at_slot  # (S,) content of each slot, n when empty
             prow = pq[rows] + u[rows, :m] @ v[:m]  # (B, width) current PQ of the block's cores
-            at_slot = ew * prow[:, col_of_slot] + ns * prow[:, qcol]  # C[a, tile of slot]
-            at_home = ew * prow[np.arange(b), ca] + ns * prow[np.arange(b), n_cols + ra]  # C[a, t_a]
+            at_tile = ew * prow[:, tile_col] + ns * prow[:, n_cols + tile_row]  # C[a, tile], (B, tiles)
+            at_slot = at_tile[:, tile_of_slot]  # C[a, tile of slot]
+            at_home = at_tile[np.arange(b), ta]  # C[a, t_a]
             cols = np.concatenate([ca, n_cols + ra])
             pcol = pq[:, cols] + u[:, :m] @ v[:m, cols]  # (n+1, 2B) current PQ at the block's tiles
-            x_at_a = (ew * pcol[items, :b] + ns * pcol[items, b:]).T  # C[x, t_a], (B, S)
+            x_at_a = (ew * pcol[:, :b] + ns * pcol[:, b:])[items].T  # C[x, t_a], (B, S)
             own = ew * (pq[items, col_of_slot] + np.einsum("sk,ks->s", u[items, :m], v[:m, col_of_slot]))
             own += ns * (pq[items, qcol] + np.einsum("sk,ks->s", u[items, :m], v[:m, qcol]))  # C[x, t_x]
-            d_ax = ew * np.abs(ca[:, None] - col_of_slot[None, :]) + ns * np.abs(ra[:, None] - row_of_slot[None, :])
-            delta = at_slot - at_home[:, None] + x_at_a - own[None, :] + 2.0 * w[rows][:, items] * d_ax
+            delta = at_slot - at_home[:, None] + x_at_a - own[None, :] + 2.0 * w[rows][:, items] * tile_to_slot[ta]
             best = np.argmin(delta, axis=1)
             gain = delta[np.arange(b), best]
             for idx in np.flatnonzero(gain < -tol):  # re-check against the state after earlier swaps
