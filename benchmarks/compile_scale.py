@@ -52,14 +52,16 @@ def _peak_gib() -> float:
 
 
 def _timed(steps: dict, name: str, function):
-    """``function``, adding its seconds to ``steps[name]`` and the peak memory after it to ``steps[name + ' peak']``."""
+    """``function``, adding its wall and CPU seconds to ``steps[name]`` and ``steps[name + ' cpu']``
+    and setting ``steps[name + ' peak']`` to the peak memory after it."""
     @functools.wraps(function)
     def wrapper(*args, **kwargs):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         try:
             return function(*args, **kwargs)
         finally:
             steps[name] = steps.get(name, 0.0) + time.perf_counter() - start
+            steps[f"{name} cpu"] = steps.get(f"{name} cpu", 0.0) + time.process_time() - cpu
             steps[f"{name} peak"] = _peak_gib()
     return wrapper
 
@@ -80,11 +82,9 @@ def run_case(case: str, size: int) -> dict:
     steps: dict[str, float] = {}
     for name in STEPS:
         setattr(pipeline, name, _timed(steps, name, getattr(pipeline, name)))
-    start = time.perf_counter()
-    compiled = pipeline.compile_graph(graph, load_target("generic-core"), calibration)
-    seconds = time.perf_counter() - start
+    compiled = _timed(steps, "total", pipeline.compile_graph)(graph, load_target("generic-core"), calibration)
     return {"case": case, "size": size, "neurons": compiled.program.neurons, "synapses": compiled.synapses.count,
-            "cores": compiled.program.cores, "chips": compiled.placement.n_chips, "seconds": seconds, "peak_gib": _peak_gib(), "steps": steps}
+            "cores": compiled.program.cores, "chips": compiled.placement.n_chips, "seconds": steps["total"], "peak_gib": _peak_gib(), "steps": steps}
 
 
 def _child(case: str, size: int) -> dict:
@@ -93,20 +93,22 @@ def _child(case: str, size: int) -> dict:
 
 
 def _summary(r: dict) -> str:
-    return (f"{r['case']:>5} {r['size']:>4}: {r['neurons']:>10,} neurons {r['synapses']:>12,} synapses -> {r['cores']:,} cores on "
+    label = r["case"] if r["case"] == "paper" else f"{r['case']} {r['size']}"
+    return (f"{label:>10}: {r['neurons']:>10,} neurons {r['synapses']:>12,} synapses -> {r['cores']:,} cores on "
             f"{r['chips']} chip(s): compile {r['seconds']:.1f} s, peak memory {r['peak_gib']:.2f} GiB")
 
 
 def growth(runs: list[dict]) -> str:
-    """A table of every step's seconds at each size, its growth exponent and the peak memory after it."""
+    """A table of every step's wall and CPU seconds at each size, their growth exponents and
+    the peak memory after the step (CPU time is the steadier figure on a shared machine)."""
     logs = np.log([r["synapses"] for r in runs])
-    header = " | ".join(f"{r['size']} ({r['synapses'] / 1e6:.1f} M syn.) s" for r in runs)
-    lines = [f"| step | {header} | exponent | peak after (GiB, largest) |", "|---|" + "---:|" * (len(runs) + 2)]
+    slope = lambda seconds: np.polyfit(logs, np.log(np.maximum(seconds, 1e-6)), 1)[0] if len(runs) > 1 else float("nan")  # noqa: E731
+    header = " | ".join(f"{r['size']} ({r['synapses'] / 1e6:.1f} M syn.) wall / cpu s" for r in runs)
+    lines = [f"| step | {header} | exponent wall / cpu | peak after (GiB, largest) |", "|---|" + "---:|" * (len(runs) + 2)]
     for name in (*STEPS, "total"):
-        seconds = [r["seconds"] if name == "total" else r["steps"].get(name, 0.0) for r in runs]
-        slope = np.polyfit(logs, np.log(np.maximum(seconds, 1e-6)), 1)[0] if len(runs) > 1 else float("nan")
-        peak = runs[-1]["peak_gib"] if name == "total" else runs[-1]["steps"].get(f"{name} peak", float("nan"))
-        lines.append(f"| {name} | " + " | ".join(f"{s:.3f}" for s in seconds) + f" | {slope:.2f} | {peak:.2f} |")
+        wall, cpu = ([r["steps"].get(key, 0.0) for r in runs] for key in (name, f"{name} cpu"))
+        lines.append(f"| {name} | " + " | ".join(f"{w:.2f} / {c:.2f}" for w, c in zip(wall, cpu))
+                     + f" | {slope(wall):.2f} / {slope(cpu):.2f} | {runs[-1]['steps'].get(f'{name} peak', float('nan')):.2f} |")
     return "\n".join(lines)
 
 
