@@ -26,7 +26,7 @@ import numpy as np
 
 # The functions compile_graph calls, in order; each is timed where the pipeline module looks it up.
 STEPS = ("fold", "lower", "retime", "check_leaks", "run_float", "quantize", "run_reference", "quantization_summary", "build_synapses",
-         "source_rates", "partition", "core_traffic", "place", "cnn_macs", "build_program")
+         "source_rates", "partition", "check_event_order", "shared_shifts", "core_traffic", "place", "cnn_macs", "build_program")
 
 
 def large_graph(size: int = 160, channels: int = 16, seed: int = 0):
