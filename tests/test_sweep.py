@@ -3,6 +3,7 @@
 import dataclasses
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -74,11 +75,21 @@ def test_sweep_writes_runs_models_traces_and_summary(data_dir, tmp_path, counted
     summary = pd.read_csv(out / "summary.csv", dtype={"gain": str}, keep_default_na=False)
     assert len(summary) == 3 and (summary["runs"] == 2).all()
     welch = json.loads((out / "summary.json").read_text())["welch"]
-    assert welch[0]["gain"] == "1" and {"t", "p", "best_alpha"} <= set(welch[0])
-    assert "Welch" in (out / "summary.md").read_text()
+    assert welch[0]["gain"] == "1" and {"t", "p", "best_alpha", "err_t", "err_p"} <= set(welch[0])
+    per_alpha = json.loads((out / "summary.json").read_text())["welch_per_alpha"]
+    assert [r["alpha"] for r in per_alpha] == [0.5, 1.0] and {"mse_p", "err_p", "err_snn_mean"} <= set(per_alpha[0])
+    assert "Welch" in (out / "summary.md").read_text() and "every alpha vs CNN" in (out / "summary.md").read_text()
+    assert np.allclose((runs["error_rate_right"] + runs["error_rate_left"]) / 2, runs["error_rate"])
+    assert summary["error_rate_right"].notna().all() and (summary["error_rate_std"] >= 0).all()
     counted.clear()
     run_sweep(data_dir, out, PLAN, TINY, progress=False, targets=())
     assert counted == []
+    old = tmp_path / "old"  # a runs.csv from before the per-channel sign errors and the baseline is still summarised
+    shutil.copytree(out / "traces", old / "traces")
+    pd.read_csv(out / "runs.csv").drop(columns=["error_rate_right", "error_rate_left", "baseline_mse"]).to_csv(old / "runs.csv", index=False)
+    write_summary(old)
+    legacy = pd.read_csv(old / "summary.csv")
+    assert legacy["error_rate_right"].isna().all() and legacy["error_rate"].notna().all()
     run_sweep(data_dir, out, dataclasses.replace(PLAN, gains=("1", "1-alpha"), alphas=(0.5,)), TINY, progress=False, targets=())
     assert counted == ["snn-a0.5-g1-alpha-f0", "snn-a0.5-g1-alpha-f1"]
     with pytest.raises(SnnmapError, match="another training settings"):

@@ -23,8 +23,8 @@ from snnmap.training.data import (
     windows,
 )
 from snnmap.training.ops import OpCounter, fanout
-from snnmap.training.summary import summary_table, welch, welch_table
-from snnmap.training.train import RunSpec, TrainSettings, evaluate, train_run
+from snnmap.training.summary import summary_table, welch, welch_table, welch_tests
+from snnmap.training.train import RunSpec, TrainSettings, evaluate, sign_errors, train_run
 
 
 def tiny_dataset(path, sequences=8, frames=40):
@@ -125,6 +125,11 @@ def test_run_metadata_and_whole_sequence_evaluation(data):
     again = evaluate(result.model, test)
     assert again.mse == pytest.approx(result.evaluation.mse)
     assert result.evaluation.mse == pytest.approx(4 * result.evaluation.error_rate)
+    outputs, labels = (np.concatenate([d[s.name] for s in test]) for d in (result.evaluation.outputs, result.evaluation.labels))
+    per_channel = ((outputs > 0) != (labels > 0)).mean(axis=0)
+    assert result.evaluation.channel_error_rates == pytest.approx(tuple(per_channel))
+    assert per_channel.mean() == pytest.approx(result.evaluation.error_rate)
+    assert (m["test"]["error_rate_right"], m["test"]["error_rate_left"]) == pytest.approx(tuple(per_channel))
     assert result.evaluation.frames == sum(s.frames for s in test)
     negative = np.concatenate([s.commands for s in test]) < 0
     assert result.evaluation.baseline_mse == pytest.approx(4 * negative.mean()) and m["test"]["baseline_mse"] == result.evaluation.baseline_mse
@@ -213,16 +218,44 @@ def test_welch_reproduces_the_paper():
     assert math.isnan(welch(0.1, 0.0, 1, 0.2, 0.1, 5)[0])
 
 
-def test_summary_statistics_use_the_sample_std():
-    mse = {0.2: [0.3, 0.5, 0.4], 0.6: [0.10, 0.08, 0.12], "cnn": [0.11, 0.09, 0.10]}
+def test_sign_errors_count_per_channel_and_take_zero_as_negative():
+    output = np.array([[0.5, -0.2], [0.0, 0.9], [-0.3, 0.1]], np.float32)
+    label = np.array([[-1, -1], [1, 1], [1, -1]], np.int8)
+    spurious, missed = sign_errors(output, label)
+    assert spurious.tolist() == [1, 1] and missed.tolist() == [2, 0]
+
+
+MSE = {0.2: [0.3, 0.5, 0.4], 0.6: [0.10, 0.08, 0.12], "cnn": [0.11, 0.09, 0.10]}
+ERRORS = {0.2: [0.08, 0.12, 0.10], 0.6: [0.025, 0.02, 0.03], "cnn": [0.05, 0.06, 0.07]}
+
+
+def _runs_table() -> pd.DataFrame:
     rows = []
-    for key, values in mse.items():
+    for key, values in MSE.items():
         for fold, value in enumerate(values):
             snn = key != "cnn"
             rows.append({"model": "lidar-snn" if snn else "lidar-cnn", "gain": "1-alpha" if snn else "", "alpha": key if snn else np.nan, "fold": fold,
-                         "test_mse": value, "spurious_rate": 0.0, "missed_rate": 0.0, "error_rate": 0.0, "synaptic_ops_per_frame": 10.0 if snn else 1000.0,
-                         "fc2_macs_per_frame": 160.0, "elapsed_s": 1.0})
-    table = summary_table(pd.DataFrame(rows))
+                         "test_mse": value, "spurious_rate": 0.0, "missed_rate": 0.0, "error_rate": ERRORS[key][fold],
+                         "synaptic_ops_per_frame": 10.0 if snn else 1000.0, "fc2_macs_per_frame": 160.0, "elapsed_s": 1.0})
+    return pd.DataFrame(rows)
+
+
+def test_every_alpha_is_tested_against_the_cnn_on_mse_and_sign_errors():
+    runs = _runs_table()
+    tests = welch_tests(summary_table(runs))  # a table from before the per-channel columns: no crash
+    assert list(tests["alpha"]) == [0.2, 0.6] and list(tests["best"]) == [False, True]
+    for alpha, row in zip((0.2, 0.6), tests.itertuples()):
+        assert (row.mse_t, row.mse_p) == pytest.approx(welch(np.mean(MSE[alpha]), np.std(MSE[alpha], ddof=1), 3, 0.1, 0.01, 3))
+        expected = welch(np.mean(ERRORS[alpha]), np.std(ERRORS[alpha], ddof=1), 3, 0.06, 0.01, 3)
+        assert (row.err_t, row.err_p) == pytest.approx(expected) and row.err_snn_std == pytest.approx(np.std(ERRORS[alpha], ddof=1))
+    assert welch_table(summary_table(runs)).iloc[0]["err_p"] == pytest.approx(tests.iloc[1]["err_p"])
+    table = summary_table(runs.assign(error_rate_right=runs["error_rate"] * 1.5, error_rate_left=runs["error_rate"] * 0.5))
+    cnn = table[table["model"] == "lidar-cnn"].iloc[0]
+    assert (cnn["error_rate_right"], cnn["error_rate_left"]) == pytest.approx((0.09, 0.03))
+
+
+def test_summary_statistics_use_the_sample_std():
+    table = summary_table(_runs_table())
     best = table[(table["model"] == "lidar-snn") & (table["alpha"] == 0.6)].iloc[0]
     assert best["test_mse_mean"] == pytest.approx(0.1) and best["test_mse_std"] == pytest.approx(np.std([0.10, 0.08, 0.12], ddof=1))
     assert best["ops_ratio"] == pytest.approx(100.0)

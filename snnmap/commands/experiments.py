@@ -70,7 +70,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     m, ev = result.metadata, result.evaluation
     leak = f" alpha {spec.alpha:g} gain {spec.gain}" if snn else ""
     print(f"wrote {args.output}: {spec.model}{leak}, fold {spec.fold}/{spec.folds}, {args.epochs} epoch{'s' if args.epochs != 1 else ''} in {m['elapsed_s']:.1f} s on {m['settings']['device']}: "
-          f"train loss {m['train_loss'][-1]:.4g}, test MSE {ev.mse:.4g} over {ev.frames} frames of {len(m['test_sequences'])} sequences")
+          f"train loss {m['train_loss'][-1]:.4g}, test MSE {ev.mse:.4g}, sign errors {ev.error_rate:.2%} of channel-frames "
+          f"(right {ev.channel_error_rates[0]:.2%}, left {ev.channel_error_rates[1]:.2%}) over {ev.frames} frames of {len(m['test_sequences'])} sequences")
     return 0
 
 

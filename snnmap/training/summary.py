@@ -1,18 +1,22 @@
 r"""Sweep summary: statistics per configuration, Welch's t-test, ops per frame, figures.
 
 Per configuration (the CNN; the SNN per gain and alpha) over its cross-validation runs:
-mean and sample standard deviation (``ddof=1``) of the test MSE, the mean MSE of always
-driving forward on the same test frames (``baseline_mse``), mean spurious / missed /
-error rates, mean synaptic operations per frame (SOPs for the SNN, MACs for the CNN, FC2
-excluded) and FC2's MACs per frame. Per gain, the best alpha (lowest mean test MSE) is
-compared with the CNN by Welch's t-test,
+mean and sample standard deviation (``ddof=1``) of the test MSE and of the sign-error
+rate (``error_rate``: wrong-sign outputs per channel-frame), the mean sign-error rate of
+each channel (``error_rate_right``, ``error_rate_left``; blank for a ``runs.csv`` from
+before they were recorded), the mean MSE of always driving forward on the same test
+frames (``baseline_mse``), mean spurious / missed rates, mean synaptic operations per
+frame (SOPs for the SNN, MACs for the CNN, FC2 excluded) and FC2's MACs per frame.
+Every SNN configuration is compared with the CNN by Welch's t-test, on the test MSE and
+on the sign-error rate (:func:`welch_tests`; :func:`welch_table` keeps the best alpha,
+lowest mean test MSE, per gain),
 
 .. math:: t = \frac{\bar x_1 - \bar x_2}{\sqrt{s_1^2 / n_1 + s_2^2 / n_2}}
 
 with Welch-Satterthwaite degrees of freedom and a two-sided p
 (:func:`scipy.stats.ttest_ind_from_stats`, ``equal_var=False``); a positive t means the
-SNN's loss is higher. ``ops_ratio`` is the CNN's MACs per frame over the SNN's SOPs per
-frame on the same layers.
+SNN's loss (or error rate) is higher. ``ops_ratio`` is the CNN's MACs per frame over the
+SNN's SOPs per frame on the same layers.
 
 On the chips (``runs.csv`` has one row per run and target, see :mod:`snnmap.training.deploy`),
 :func:`chip_table` joins accuracy and cost per target and configuration: mean and sample
@@ -49,6 +53,8 @@ from snnmap.atomic import atomic_write
 from snnmap.errors import SnnmapError
 
 _MEANS = ("spurious_rate", "missed_rate", "error_rate", "synaptic_ops_per_frame", "fc2_macs_per_frame", "elapsed_s")
+_LATER_MEANS = ("error_rate_right", "error_rate_left", "baseline_mse")  # absent from older tables
+TESTED = (("mse", "test_mse"), ("err", "error_rate"))  # (prefix in the Welch tables, the runs' column)
 
 
 def welch(mean1: float, std1: float, n1: int, mean2: float, std2: float, n2: int) -> tuple[float, float]:
@@ -76,9 +82,9 @@ def summary_table(runs: pd.DataFrame) -> pd.DataFrame:
     runs = training_runs(runs)
     runs = runs.assign(gain=runs["gain"].fillna("").astype(str), alpha=runs["alpha"].astype(float).fillna(-1.0))
     grouped = runs.groupby(["model", "gain", "alpha"], sort=True)
-    means = [c for c in (*_MEANS, "baseline_mse") if c in runs.columns]  # baseline_mse: absent from older tables
+    means = [c for c in (*_MEANS, *_LATER_MEANS) if c in runs.columns]
     table = grouped.agg(runs=("test_mse", "size"), test_mse_mean=("test_mse", "mean"), test_mse_std=("test_mse", lambda x: x.std(ddof=1)),
-                        **{c: (c, "mean") for c in means}).reset_index()
+                        error_rate_std=("error_rate", lambda x: x.std(ddof=1)), **{c: (c, "mean") for c in means}).reset_index()
     table["alpha"] = table["alpha"].where(table["alpha"] >= 0)
     cnn = table.loc[table["model"] == "lidar-cnn", "synaptic_ops_per_frame"]
     table["ops_ratio"] = (cnn.iloc[0] / table["synaptic_ops_per_frame"]).where(table["model"] == "lidar-snn") if len(cnn) else np.nan
@@ -125,19 +131,47 @@ def chip_table(runs: pd.DataFrame) -> pd.DataFrame:
     return table.sort_values(["_t", "_o", "gain", "alpha"]).drop(columns=["_o", "_t"]).reset_index(drop=True)
 
 
-def welch_table(table: pd.DataFrame) -> pd.DataFrame:
-    """Per gain: the best alpha against the CNN (means, stds, n, t, p)."""
+def _stats(row: pd.Series, column: str) -> tuple[float, float]:
+    """(mean, sample std) of ``column`` in a :func:`summary_table` row."""
+    mean = "error_rate" if column == "error_rate" else f"{column}_mean"
+    return float(row[mean]), float(row[f"{column}_std"])
+
+
+def welch_tests(table: pd.DataFrame) -> pd.DataFrame:
+    """Every SNN configuration against the CNN, on the test MSE and on the sign-error rate.
+
+    One row per (gain, alpha): ``best`` (the gain's lowest mean test MSE), ``snn_n`` and,
+    per metric prefix of :data:`TESTED` (``mse``, ``err``), ``<p>_snn_mean``, ``<p>_snn_std``
+    and, with a CNN in ``table``, ``cnn_n``, ``<p>_cnn_mean``, ``<p>_cnn_std``, ``<p>_t``, ``<p>_p``.
+    """
     cnn = table[table["model"] == "lidar-cnn"]
     rows = []
     for gain, snn in table[table["model"] == "lidar-snn"].groupby("gain", sort=True):
-        best = snn.loc[snn["test_mse_mean"].idxmin()]
-        row = {"gain": gain, "best_alpha": best["alpha"], "snn_mean": best["test_mse_mean"], "snn_std": best["test_mse_std"], "snn_n": int(best["runs"])}
-        if len(cnn):
-            c = cnn.iloc[0]
-            t, p = welch(best["test_mse_mean"], best["test_mse_std"], int(best["runs"]), c["test_mse_mean"], c["test_mse_std"], int(c["runs"]))
-            row.update(cnn_mean=c["test_mse_mean"], cnn_std=c["test_mse_std"], cnn_n=int(c["runs"]), t=t, p=p)
-        rows.append(row)
+        best = snn["test_mse_mean"].idxmin()
+        for index, config in snn.iterrows():
+            row = {"gain": gain, "alpha": config["alpha"], "best": index == best, "snn_n": int(config["runs"])}
+            for prefix, column in TESTED:
+                mean, std = _stats(config, column)
+                row.update({f"{prefix}_snn_mean": mean, f"{prefix}_snn_std": std})
+                if len(cnn):
+                    c = cnn.iloc[0]
+                    cnn_mean, cnn_std = _stats(c, column)
+                    t, p = welch(mean, std, int(config["runs"]), cnn_mean, cnn_std, int(c["runs"]))
+                    row.update({"cnn_n": int(c["runs"]), f"{prefix}_cnn_mean": cnn_mean, f"{prefix}_cnn_std": cnn_std, f"{prefix}_t": t, f"{prefix}_p": p})
+            rows.append(row)
     return pd.DataFrame(rows)
+
+
+def welch_table(table: pd.DataFrame) -> pd.DataFrame:
+    """Per gain: the best alpha against the CNN, test MSE (``snn_mean``, ``snn_std``, ``snn_n``,
+    ``cnn_mean``, ``cnn_std``, ``cnn_n``, ``t``, ``p``) and sign-error rate (``err_*`` of
+    :func:`welch_tests`)."""
+    tests = welch_tests(table)
+    if tests.empty:
+        return pd.DataFrame(columns=["gain", "best_alpha", "snn_mean", "snn_std", "snn_n"])
+    best = tests[tests["best"]].drop(columns="best").rename(columns={"alpha": "best_alpha", "mse_t": "t", "mse_p": "p"})
+    best = best.rename(columns={c: c[len("mse_"):] for c in best.columns if c.startswith("mse_")})
+    return best.reset_index(drop=True)
 
 
 def write_summary(results: str | os.PathLike) -> dict[str, Path]:
@@ -149,17 +183,17 @@ def write_summary(results: str | os.PathLike) -> dict[str, Path]:
         raise SnnmapError(f"{results} has no runs.csv; point at the -o folder of 'snnmap sweep'")
     runs = read_runs(results)
     table = summary_table(runs)
-    tests = welch_table(table)
+    tests, per_alpha = welch_table(table), welch_tests(table)
     chips = chip_table(runs)
     files = {}
     text = table.to_csv(index=False, float_format="%.6g")
     atomic_write(results / "summary.csv", lambda h: h.write(text), mode="w")
     chips_text = chips.to_csv(index=False, float_format="%.6g")
     atomic_write(results / "summary_chips.csv", lambda h: h.write(chips_text), mode="w")
-    payload = {"table": json.loads(table.to_json(orient="records")), "welch": json.loads(tests.to_json(orient="records")),
-               "chips": json.loads(chips.to_json(orient="records"))}
+    payload = {name: json.loads(frame.to_json(orient="records"))
+               for name, frame in (("table", table), ("welch", tests), ("welch_per_alpha", per_alpha), ("chips", chips))}
     atomic_write(results / "summary.json", lambda h: h.write(json.dumps(payload, indent=2) + "\n"), mode="w")
-    atomic_write(results / "summary.md", lambda h: h.write(markdown(table, tests, chips)), mode="w")
+    atomic_write(results / "summary.md", lambda h: h.write(markdown(table, tests, chips, per_alpha)), mode="w")
     files.update({k: results / f"summary.{k}" for k in ("csv", "json", "md")})
     files["chips_csv"] = results / "summary_chips.csv"
     files["loss_vs_alpha"] = plot_loss(table, results / "loss_vs_alpha.png", chips)
@@ -174,7 +208,7 @@ def write_summary(results: str | os.PathLike) -> dict[str, Path]:
     from snnmap.training.html import write_page
 
     figures = {k: v for k, v in files.items() if v.suffix == ".png"}
-    files["html"] = write_page(results / "summary.html", "snnmap sweep summary", _html_sections(table, tests, chips), figures)
+    files["html"] = write_page(results / "summary.html", "snnmap sweep summary", _html_sections(table, tests, chips, per_alpha), figures)
     return files
 
 
@@ -192,27 +226,47 @@ CHIP_NOTE = ("Per target and configuration, over the folds (std: sample, ddof=1)
              "weight layers only; compute-only and memory-inclusive estimates (Horowitz 45 nm; the CNN's MAC energy).")
 
 
-def _html_sections(table: pd.DataFrame, tests: pd.DataFrame, chips: pd.DataFrame) -> list[tuple[str, str, pd.DataFrame]]:
+PER_ALPHA_TITLE = "Welch's t-test, every alpha vs CNN: test MSE and sign-error rate"
+PER_ALPHA_NOTE = ("Per gain and alpha, the SNN against the CNN on the same folds: mean and sample std over the folds of the test MSE "
+                  "(mse_*) and of the sign-error rate per channel-frame (err_*), Welch's t and two-sided p; best marks the gain's "
+                  "lowest mean test MSE.")
+
+
+def _html_sections(table: pd.DataFrame, tests: pd.DataFrame, chips: pd.DataFrame,
+                   per_alpha: pd.DataFrame | None = None) -> list[tuple[str, str, pd.DataFrame]]:
     sections = []
     if len(chips):
         sections.append(("Accuracy and cost on each chip", CHIP_NOTE, chips[list(CHIP_MD_COLUMNS)]))
         sections.append(("Energy per inference by term (pJ per frame, means over folds)", "", chips[list(CHIP_ENERGY_COLUMNS)]))
-    sections.append(("Configurations (float)", "Test MSE over the cross-validation folds; synaptic ops per frame: SNN SOPs, CNN MACs (FC2 excluded).", table))
+    sections.append(("Configurations (float)", "Test MSE and sign-error rate over the cross-validation folds; synaptic ops per frame: "
+                     "SNN SOPs, CNN MACs (FC2 excluded).", table))
     sections.append(("Welch's t-test, best alpha vs CNN", "", tests))
+    if per_alpha is not None and len(per_alpha):
+        sections.append((PER_ALPHA_TITLE, PER_ALPHA_NOTE, per_alpha))
     return sections
 
 
-def markdown(table: pd.DataFrame, tests: pd.DataFrame, chips: pd.DataFrame | None = None) -> str:
-    """The configuration table, the t-test lines and (with ``chips``) the chip tables as Markdown."""
-    lines = ["# Sweep summary", "", "Test MSE over the cross-validation folds (std: sample, ddof=1); rates per output channel and frame;",
-             "synaptic ops per frame: SNN SOPs, CNN MACs (FC2 excluded, its MACs listed apart).", "",
-             table.astype(object).where(table.notna(), None).to_markdown(index=False, floatfmt=".4g", missingval=""), "", "## Welch's t-test, best alpha vs CNN", ""]
+def _test_line(row: pd.Series, prefix: str, label: str) -> str:
+    """``label snn mean +- std vs CNN mean +- std: t, p`` for one metric of a Welch row."""
+    return (f"{label} {row[f'{prefix}_snn_mean']:.4g} +- {row[f'{prefix}_snn_std']:.3g} vs CNN {row[f'{prefix}_cnn_mean']:.4g} +- "
+            f"{row[f'{prefix}_cnn_std']:.3g}: t = {row[f'{prefix}_t']:.4g}, p = {row[f'{prefix}_p']:.4g}")
+
+
+def markdown(table: pd.DataFrame, tests: pd.DataFrame, chips: pd.DataFrame | None = None, per_alpha: pd.DataFrame | None = None) -> str:
+    """The configuration table, the t-test lines, (with ``per_alpha``) the per-alpha tests and
+    (with ``chips``) the chip tables as Markdown."""
+    lines = ["# Sweep summary", "", "Test MSE and sign-error rate over the cross-validation folds (std: sample, ddof=1); rates per output",
+             "channel and frame; synaptic ops per frame: SNN SOPs, CNN MACs (FC2 excluded, its MACs listed apart).", "",
+             _md(table), "", "## Welch's t-test, best alpha vs CNN", ""]
     for _, row in tests.iterrows():
         if "t" in row and pd.notna(row.get("t")):
-            lines.append(f"- gain {row['gain']}: alpha {row['best_alpha']:g} ({row['snn_mean']:.4g} +- {row['snn_std']:.3g}, n={row['snn_n']}) "
-                         f"vs CNN ({row['cnn_mean']:.4g} +- {row['cnn_std']:.3g}, n={row['cnn_n']}): t = {row['t']:.4g}, p = {row['p']:.4g}")
+            line = (f"- gain {row['gain']}: alpha {row['best_alpha']:g} ({row['snn_mean']:.4g} +- {row['snn_std']:.3g}, n={row['snn_n']}) "
+                    f"vs CNN ({row['cnn_mean']:.4g} +- {row['cnn_std']:.3g}, n={row['cnn_n']}): t = {row['t']:.4g}, p = {row['p']:.4g}")
+            lines.append(line + ("; " + _test_line(row, "err", "sign errors") if pd.notna(row.get("err_t")) else ""))
         else:
             lines.append(f"- gain {row['gain']}: best alpha {row['best_alpha']:g}; no t-test (needs the CNN and at least 2 runs each)")
+    if per_alpha is not None and len(per_alpha):
+        lines += ["", f"## {PER_ALPHA_TITLE}", "", PER_ALPHA_NOTE, "", _md(per_alpha)]
     if chips is not None and len(chips):
         lines += ["", "## Accuracy and cost on each chip", "", CHIP_NOTE, "", _md(chips[list(CHIP_MD_COLUMNS)]), "",
                   "## Energy per inference by term (pJ per frame, means over folds)", "", _md(chips[list(CHIP_ENERGY_COLUMNS)])]

@@ -72,6 +72,8 @@ RUN_COLUMNS = (
     "missed_rate", "test_frames", "synaptic_ops_per_frame", "fc2_macs_per_frame", "elapsed_s", "device",
     "model_file", "trace_file",
 )
+# written since RUN_COLUMNS, so optional when reading (an older table lacks them: its summary leaves them blank)
+LATER_RUN_COLUMNS = ("baseline_mse", "error_rate_right", "error_rate_left")
 
 
 @dataclass(frozen=True)
@@ -112,7 +114,8 @@ def run_row(result: RunResult, model_file: str, trace_file: str) -> dict:
     row = {
         "run_id": spec.run_id, "model": spec.model, "gain": spec.gain or "", "alpha": spec.alpha, "fold": spec.fold,
         "folds": spec.folds, "test_mse": ev.mse, "train_loss": result.metadata["train_loss"][-1],
-        "error_rate": ev.error_rate, "spurious_rate": ev.spurious_rate, "missed_rate": ev.missed_rate,
+        "error_rate": ev.error_rate, "error_rate_right": ev.channel_error_rates[0], "error_rate_left": ev.channel_error_rates[1],
+        "spurious_rate": ev.spurious_rate, "missed_rate": ev.missed_rate,
         "test_frames": ev.frames, "baseline_mse": ev.baseline_mse, "synaptic_ops_per_frame": synaptic, "fc2_macs_per_frame": ev.ops["fc2"]["per_frame"],
         "elapsed_s": result.metadata["elapsed_s"], "device": result.metadata["settings"]["device"],
         "model_file": model_file, "trace_file": trace_file,
@@ -137,6 +140,8 @@ def read_runs(results: str | os.PathLike):
     if missing:
         raise SnnmapError(f"{path} lacks the columns {', '.join(missing)}; it was not written by snnmap sweep")
     _check_numbers(path, table)
+    for column in LATER_RUN_COLUMNS:
+        table[column] = pd.to_numeric(table[column], errors="coerce") if column in table else np.nan
     for column in ("target", "status", "reason", "compiled_dir"):
         table[column] = table[column].astype(str) if column in table else ""  # a table from before targets has none
     return table
@@ -164,7 +169,7 @@ def _write_runs(results: Path, rows: list[dict]) -> None:
     import pandas as pd
 
     table = pd.DataFrame(rows)
-    first = list(RUN_COLUMNS) + list(TARGET_COLUMNS)
+    first = list(RUN_COLUMNS) + list(LATER_RUN_COLUMNS) + list(TARGET_COLUMNS)
     ordered = first + sorted(c for c in table.columns if c not in first)
     text = table.reindex(columns=ordered).to_csv(index=False, float_format="%.9g")
     atomic_write(results / "runs.csv", lambda h: h.write(text), mode="w")

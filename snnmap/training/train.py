@@ -39,10 +39,12 @@ the class prior).
 
 Evaluation runs the network over each whole test sequence from zero state (all test
 sequences at once, zero-padded at the end and masked, which leaves a causal network's
-outputs unchanged) and reports the MSE pooled over all test frames and both channels.
-For the SNN every error is a wrong spike, so MSE = 4 x error rate; errors split into
-*spurious* spikes (spike where the label is -1) and *missed* spikes (none where it is +1);
-for the CNN the same counts use the sign of its output. ``baseline_mse`` is the MSE of
+outputs unchanged) and reports the MSE pooled over all test frames and both channels
+next to the sign-error rate: the fraction of channel-frames whose output has the wrong
+sign (CNN: output <= 0 counts as -1), pooled and per channel (right, left). For the SNN
+every error is a wrong spike, so MSE = 4 x error rate, while the CNN's tanh output can
+hedge (MSE below 4 x its error rate); errors split into *spurious* spikes (spike where
+the label is -1) and *missed* spikes (none where it is +1). ``baseline_mse`` is the MSE of
 always driving forward, (+1, +1), on the same frames: a model below it has learnt
 something beyond the commands' ~90 % prior.
 
@@ -54,6 +56,7 @@ with the same arguments give identical weights and metrics.
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -155,14 +158,24 @@ class Evaluation:
     baseline_mse: float
     outputs: dict[str, np.ndarray] = field(repr=False)
     labels: dict[str, np.ndarray] = field(repr=False)
+    channel_error_rates: tuple[float, float] = (math.nan, math.nan)
 
     @property
     def error_rate(self) -> float:
+        """Sign errors per channel-frame, both channels pooled (their mean)."""
         return self.spurious_rate + self.missed_rate
 
     def metrics(self) -> dict:
         keys = ("mse", "frames", "per_sequence", "spurious_rate", "missed_rate", "error_rate", "ops", "baseline_mse")
-        return {k: getattr(self, k) for k in keys}
+        right, left = self.channel_error_rates
+        return {**{k: getattr(self, k) for k in keys}, "error_rate_right": right, "error_rate_left": left}
+
+
+def sign_errors(output: np.ndarray, label: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per channel, the counts of spurious (output > 0, label -1) and missed (output <= 0,
+    label +1) signs over the frames of ``output`` and ``label`` ``[T, 2]``."""
+    positive = output > 0
+    return (positive & (label < 0)).sum(axis=0), (~positive & (label > 0)).sum(axis=0)
 
 
 @dataclass
@@ -214,20 +227,22 @@ def evaluate(model: nn.Module, series: list[Series], device: torch.device | str 
     reset_state(model)
     snn = isinstance(model, LidarSNN)
     commands = model.command(outputs).numpy()
-    per_sequence, outs, squared, spurious, missed, baseline = {}, {}, 0.0, 0, 0, 0.0
+    per_sequence, outs, squared, baseline = {}, {}, 0.0, 0.0
+    spurious, missed = np.zeros(2, np.int64), np.zeros(2, np.int64)
     for b, s in enumerate(series):
         command, label = commands[: s.frames, b], s.commands.astype(np.float32)
         error = (command - label) ** 2
         baseline += float(((1.0 - label) ** 2).sum())
         per_sequence[s.name] = float(error.mean())
         squared += float(error.sum())
-        positive = command > 0
-        spurious += int((positive & (label < 0)).sum())
-        missed += int((~positive & (label > 0)).sum())
+        wrong = sign_errors(command, label)
+        spurious, missed = spurious + wrong[0], missed + wrong[1]
         outs[s.name] = command.astype(np.int8 if snn else np.float32)
-    cells = 2 * int(lengths.sum())
-    return Evaluation(squared / cells, int(lengths.sum()), per_sequence, spurious / cells, missed / cells, counter.per_frame(dense=not snn),
-                      baseline / cells, outs, {s.name: s.commands for s in series})
+    frames = int(lengths.sum())
+    cells = 2 * frames
+    channels = tuple(float(v) for v in (spurious + missed) / frames)
+    return Evaluation(squared / cells, frames, per_sequence, int(spurious.sum()) / cells, int(missed.sum()) / cells,
+                      counter.per_frame(dense=not snn), baseline / cells, outs, {s.name: s.commands for s in series}, channels)
 
 
 def _initialise(model: nn.Module, train: list[Series], scaler: Standardizer, settings: TrainSettings, rng: np.random.Generator, device: torch.device) -> dict[str, float]:
