@@ -19,6 +19,10 @@ Layout of a dataset folder::
                           scan_quality    uint8   [T, N]     0 = no return
                           scan_lengths    int32   [T]        samples used in each row (rest padding)
                           truth           float32 [T, 5]     true state, generated data only (optional)
+                          operator_pose   float32 [T, 3]     the pose the operator decided from (optional)
+                          operator_p_full float32 [T, 4]     P(command) given the operator's full state,
+                                                             commands (forward, left, right, reverse) (optional)
+                          operator_p_public float32 [T, 4]   P(command) given its public state (optional)
 
 Frame k holds the scan up to time t_k, the state estimate at t_k and the command the
 operator pressed at t_k (in force until t_{k+1}). Archives are written deterministically
@@ -55,7 +59,7 @@ _FIX = "restore the file or regenerate the dataset with 'snnmap data generate -o
 
 @dataclass(frozen=True, eq=False)
 class Sequence:
-    """One recording; arrays as in the module docstring (``truth`` may be None)."""
+    """One recording; arrays as in the module docstring (the optional ones may be None)."""
 
     name: str
     configuration: str
@@ -68,6 +72,9 @@ class Sequence:
     scan_quality: np.ndarray
     scan_lengths: np.ndarray
     truth: np.ndarray | None = None
+    operator_pose: np.ndarray | None = None
+    operator_p_full: np.ndarray | None = None
+    operator_p_public: np.ndarray | None = None
 
     @property
     def frames(self) -> int:
@@ -81,8 +88,7 @@ class Sequence:
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays stored in the sequence file, by key."""
         out = {key: getattr(self, key) for key, _, _ in _ARRAYS}
-        if self.truth is not None:
-            out["truth"] = self.truth
+        out.update({key: getattr(self, key) for key in _OPTIONAL if getattr(self, key) is not None})
         return out
 
 
@@ -97,7 +103,9 @@ _ARRAYS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ("scan_quality", "uint8", ("T", "N")),
     ("scan_lengths", "int32", ("T",)),
 )
-_OPTIONAL = {"truth": ("float32", ("T", 5))}
+# generated data only (a dataset from before the operator arrays has none of them)
+_OPTIONAL = {"truth": ("float32", ("T", 5)), "operator_pose": ("float32", ("T", 3)), "operator_p_full": ("float32", ("T", 4)),
+             "operator_p_public": ("float32", ("T", 4))}
 
 
 @dataclass(frozen=True, eq=False)
@@ -300,9 +308,10 @@ def read_sequence_file(
         if key not in arrays:
             raise SnnmapError(f"{label}: array {key!r} is missing; {_FIX}")
         _check_array(label, key, arrays[key], dtype, shape, dims)
-    truth = arrays.get("truth")
-    if truth is not None:
-        _check_array(label, "truth", truth, *_OPTIONAL["truth"], dims)
+    optional = {key: arrays.get(key) for key in _OPTIONAL}
+    for key, array in optional.items():
+        if array is not None:
+            _check_array(label, key, array, *_OPTIONAL[key], dims)
     commands = arrays["commands"]
     if not np.isin(commands, (-1, 1)).all():
         raise SnnmapError(f"{label}: 'commands' holds values other than +1/-1; {_FIX}")
@@ -325,7 +334,7 @@ def read_sequence_file(
         scan_distances=arrays["scan_distances"],
         scan_quality=arrays["scan_quality"],
         scan_lengths=lengths,
-        truth=truth,
+        **optional,
     )
 
 

@@ -30,7 +30,7 @@ from snnmap.data.arena import CONFIGURATIONS, Arena, configuration_for, get_aren
 from snnmap.data.dataset import Dataset, Sequence, load_dataset, write_dataset
 from snnmap.data.ekf import EkfNoise, odometry, run_ekf, scan_match
 from snnmap.data.lidar import LidarSpec, Scans, scan_frames
-from snnmap.data.operator import Operator, OperatorProfile
+from snnmap.data.operator import Operator, OperatorSettings, one_hot
 from snnmap.data.rover import LEFT, RIGHT, RoverSpec, RoverState, RoverVariation, drive
 from snnmap.data.spikes import SpikeGrid, spike_frames
 from snnmap.errors import SnnmapError
@@ -48,6 +48,7 @@ class GeneratorSettings:
     lidar: LidarSpec = field(default_factory=LidarSpec)
     grid: SpikeGrid = field(default_factory=SpikeGrid)
     ekf: EkfNoise = field(default_factory=EkfNoise)
+    operator: OperatorSettings = field(default_factory=OperatorSettings)
 
     def to_dict(self) -> dict:
         """JSON-ready nested dict."""
@@ -69,6 +70,9 @@ class Drive:
     trajectory: np.ndarray  # [P, 3] true poses, theta unwrapped
     encoder: np.ndarray  # [T, steps, 2] measured wheel speeds during the frame before k
     reached_goal: bool
+    perceived: np.ndarray  # [T, 3] the pose the operator decided from (x, y, theta)
+    odds_full: np.ndarray  # [T, 4] P(command) over COMMANDS given the operator's full state
+    odds_public: np.ndarray  # [T, 4] the same given its public state (snnmap.data.operator)
 
 
 def _streams(seed: int, index: int) -> tuple[np.random.Generator, ...]:
@@ -91,21 +95,26 @@ def simulate_drive(
     spec, frame_dt = settings.rover, 1.0 / settings.fps
     limit = settings.max_frames if max_frames is None else max_frames
     variation = RoverVariation.draw(rng)
-    operator = Operator(arena, spec, OperatorProfile.draw(rng), rng)
+    operator = Operator(arena, spec, settings.operator.draw(rng), rng)
     x0, y0 = np.asarray(arena.start) + rng.normal(0.0, settings.start_jitter_xy, 2)
     state = RoverState(float(x0), float(y0), arena.start_heading + float(rng.normal(0.0, settings.start_jitter_theta)))
     poses = [np.array([state.x, state.y, state.theta])]
     states = [state]
     commands: list[tuple[int, int]] = []
+    decisions: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     motions = []
     reached = False
     while len(commands) < limit:
-        command = operator.command(poses, commands)
-        if command is None:
+        decision = operator.decide(poses, commands)
+        if decision is None:
             reached = True
             if stop_at_goal:
                 break
             command = LEFT if len(commands) % 2 == 0 else RIGHT
+            decisions.append((poses[-1], one_hot(command), one_hot(command)))
+        else:
+            command = decision.command
+            decisions.append((decision.perceived, decision.full, decision.public))
         commands.append(command)
         state, motion = drive(spec, variation, state, command, frame_dt, rng)
         motions.append(motion)
@@ -146,6 +155,9 @@ def simulate_drive(
         trajectory=traj,
         encoder=encoder,
         reached_goal=reached,
+        perceived=np.array([d[0] for d in decisions]),
+        odds_full=np.array([d[1] for d in decisions]),
+        odds_public=np.array([d[2] for d in decisions]),
     )
 
 
@@ -169,6 +181,9 @@ def simulate_sequence(index: int, seed: int = 0, settings: GeneratorSettings | N
         scan_quality=run.scans.quality,
         scan_lengths=np.full(frames, samples, dtype=np.int32),
         truth=run.truth.astype(np.float32),
+        operator_pose=run.perceived.astype(np.float32),
+        operator_p_full=run.odds_full.astype(np.float32),
+        operator_p_public=run.odds_public.astype(np.float32),
     )
 
 

@@ -76,8 +76,12 @@ def load_training_data(root: str | os.PathLike) -> TrainingData:
     dataset = load_dataset(root)
     if len(dataset) < 2:
         raise SnnmapError(f"{root} holds {len(dataset)} sequence(s); training needs at least 2 (one to train, one to test)")
-    series = tuple(Series(s.name, s.configuration, s.spikes, s.states.astype(np.float32), s.commands) for s in dataset)
-    return TrainingData(series, manifest_checksum(root), str(Path(root).resolve()))
+    return TrainingData(tuple(map(to_series, dataset)), manifest_checksum(root), str(Path(root).resolve()))
+
+
+def to_series(sequence) -> Series:
+    """The arrays of a :class:`snnmap.data.Sequence` that training uses."""
+    return Series(sequence.name, sequence.configuration, sequence.spikes, sequence.states.astype(np.float32), sequence.commands)
 
 
 def split_folds(data: TrainingData, folds: int, seed: int = 0) -> list[list[str]]:

@@ -1,0 +1,112 @@
+"""Predictability ceiling of generated data: the operator-state predictors, always forward and trained models.
+
+Usage:
+    python benchmarks/predictability.py [DATASET_DIR] [--fold K --folds N] [--model NAME=FILE ...]
+    python benchmarks/predictability.py --settings [--sequences N] [--seed S]
+
+The first form scores, on every frame of DATASET_DIR (or of test fold K of N, the sweep's
+split), the operator's own distributions (:mod:`snnmap.training.ceiling`: full state, and
+public state, the ceiling), always driving forward and each trained model file (``snnmap
+train`` or a sweep's ``models/<run_id>.pt``; give the fold it was tested on). Without
+DATASET_DIR the default dataset (``snnmap data generate``: 38 sequences, seed 0) is generated
+into a temporary folder. The second form simulates N sequences (default 12) per operator
+setting of :data:`VARIANTS` in memory and tabulates how the ceiling moves. Tables are printed
+as Markdown.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+
+import pandas as pd
+
+# label -> OperatorSettings changes (snnmap.data.operator: fields of OperatorSettings or of its habits)
+VARIANTS: dict[str, dict] = {
+    "default": {},
+    "reaction 1 frame": {"reaction_frames": (1,), "reaction_weights": (1.0,)},
+    "reaction 3 frames": {"reaction_frames": (3,), "reaction_weights": (1.0,)},
+    "overshoot 0": {"overshoot_prob": 0.0},
+    "overshoot 0.5": {"overshoot_prob": 0.5},
+    "pauses 0": {"pause_prob": 0.0},
+    "pauses 0.03": {"pause_prob": 0.03},
+    "stop tolerance fixed 6.5 deg": {"stop_tolerance": (math.radians(6.5), math.radians(6.5))},
+    "turn trigger 10 deg": {"start_tolerance": math.radians(10.0)},
+    "turn trigger 30 deg": {"start_tolerance": math.radians(30.0)},
+    "no random habits": {"overshoot_prob": 0.0, "pause_prob": 0.0, "reverse_prob": 0.0, "stop_tolerance": (math.radians(6.5), math.radians(6.5))},
+}
+
+
+def _markdown(table: pd.DataFrame) -> str:
+    return table.to_markdown(index=False, floatfmt=".4g")
+
+
+def dataset_table(root: str, fold: int | None, folds: int, models: list[str]) -> pd.DataFrame:
+    """The score table on ``root`` (all frames, or test fold ``fold`` of ``folds``)."""
+    from snnmap.data import load_dataset
+    from snnmap.modelfile import load_model
+    from snnmap.training.ceiling import model_score, operator_scores, score_table
+    from snnmap.training.data import load_training_data, train_test_names
+
+    dataset = load_dataset(root)
+    sequences = list(dataset)
+    if fold is not None:
+        test = set(train_test_names(load_training_data(root), fold, folds)[1])
+        sequences = [s for s in sequences if s.name in test]
+    scores = operator_scores(sequences)
+    for spec in models:
+        name, _, path = spec.rpartition("=")
+        scores.append(model_score(name or path, load_model(path), sequences))
+    return score_table(scores)
+
+
+def settings_table(sequences: int, seed: int) -> pd.DataFrame:
+    """Per operator setting of :data:`VARIANTS`: the ceiling and the full-state figures and
+    always forward on ``sequences`` freshly simulated sequences (seed ``seed``)."""
+    from tqdm.auto import tqdm
+
+    from snnmap.data.generate import GeneratorSettings, simulate_sequence
+    from snnmap.data.operator import OperatorSettings
+    from snnmap.training.ceiling import operator_scores
+
+    rows = []
+    for label, changes in tqdm(VARIANTS.items(), desc="operator settings", unit="setting"):
+        settings = GeneratorSettings(operator=OperatorSettings().replace(**changes))
+        made = [simulate_sequence(i, seed, settings) for i in range(sequences)]
+        full, public, forward = operator_scores(made)
+        turning = sum(int((s.commands[:, 0] != s.commands[:, 1]).sum()) for s in made) / public.frames
+        rows.append({"setting": label, "frames": public.frames, "turn_frames": turning, "ceiling_mse": public.mse,
+                     "ceiling_binary_mse": public.binary_mse, "ceiling_error_rate": public.error_rate,
+                     "ceiling_error_right": public.error_rate_right, "ceiling_error_left": public.error_rate_left,
+                     "full_state_error_rate": full.error_rate, "forward_mse": forward.mse})
+    return pd.DataFrame(rows)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("data", nargs="?", help="a dataset folder (default: generate the default dataset into a temporary folder)")
+    parser.add_argument("--fold", type=int, help="score test fold K only (the sweep's split, seed 0)")
+    parser.add_argument("--folds", type=int, default=5, help="folds of the split (default 5)")
+    parser.add_argument("--model", action="append", default=[], metavar="[NAME=]FILE", help="a trained model file to score too (repeatable)")
+    parser.add_argument("--settings", action="store_true", help="tabulate the ceiling over the operator settings of VARIANTS instead")
+    parser.add_argument("--sequences", type=int, default=12, help="sequences per setting with --settings (default 12)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated sequences with --settings (default 0)")
+    args = parser.parse_args()
+    if args.settings:
+        print(_markdown(settings_table(args.sequences, args.seed)))
+        return 0
+    if args.data:
+        print(_markdown(dataset_table(args.data, args.fold, args.folds, args.model)))
+        return 0
+    from snnmap.data import generate_dataset
+
+    with tempfile.TemporaryDirectory() as tmp:
+        generate_dataset(f"{tmp}/data")
+        print(_markdown(dataset_table(f"{tmp}/data", args.fold, args.folds, args.model)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
