@@ -7,7 +7,8 @@ Usage:
 The first form scores, on every frame of DATASET_DIR (or of test fold K of N, the sweep's
 split), the operator's own distributions (:mod:`snnmap.training.ceiling`: full state, and
 public state, the ceiling), always driving forward and each trained model file (``snnmap
-train`` or a sweep's ``models/<run_id>.pt``; give the fold it was tested on). Without
+train`` or a sweep's ``models/<run_id>.pt``; give the fold it was tested on), and where
+their sign errors fall (forward held, turn or pause held, key changed). Without
 DATASET_DIR the default dataset (``snnmap data generate``: 38 sequences, seed 0) is generated
 into a temporary folder. The second form simulates N sequences (default 12) per operator
 setting of :data:`VARIANTS` in memory and tabulates how the ceiling moves. Tables are printed
@@ -43,41 +44,52 @@ def _markdown(table: pd.DataFrame) -> str:
     return table.to_markdown(index=False, floatfmt=".4g")
 
 
-def dataset_table(root: str, fold: int | None, folds: int, models: list[str]) -> pd.DataFrame:
-    """The score table on ``root`` (all frames, or test fold ``fold`` of ``folds``)."""
+def dataset_tables(root: str, fold: int | None, folds: int, models: list[str]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The score table and the error breakdown by frame kind on ``root`` (all frames, or test
+    fold ``fold`` of ``folds``)."""
     from snnmap.data import load_dataset
     from snnmap.modelfile import load_model
-    from snnmap.training.ceiling import model_score, operator_scores, score_table
+    from snnmap.training.ceiling import breakdown_table, model_predictions, operator_predictions, score_table
     from snnmap.training.data import load_training_data, train_test_names
 
-    dataset = load_dataset(root)
-    sequences = list(dataset)
+    sequences = list(load_dataset(root))
     if fold is not None:
         test = set(train_test_names(load_training_data(root), fold, folds)[1])
         sequences = [s for s in sequences if s.name in test]
-    scores = operator_scores(sequences)
+    predictions = operator_predictions(sequences)
     for spec in models:
         name, _, path = spec.rpartition("=")
-        scores.append(model_score(name or path, load_model(path), sequences))
-    return score_table(scores)
+        predictions[name or path] = model_predictions(load_model(path), sequences)
+    return score_table(predictions, sequences), breakdown_table(predictions, sequences)
+
+
+def _print_dataset(root: str, args: argparse.Namespace) -> None:
+    scores, breakdown = dataset_tables(root, args.fold, args.folds, args.model)
+    print(_markdown(scores), "", "Sign errors by frame kind:", "", _markdown(breakdown), sep="\n")
 
 
 def settings_table(sequences: int, seed: int) -> pd.DataFrame:
     """Per operator setting of :data:`VARIANTS`: the ceiling and the full-state figures and
-    always forward on ``sequences`` freshly simulated sequences (seed ``seed``)."""
+    always forward on ``sequences`` freshly simulated sequences (seed ``seed``); drives that
+    do not reach the goal within ``max_frames`` are left out and counted (``unfinished``)."""
     from tqdm.auto import tqdm
 
     from snnmap.data.generate import GeneratorSettings, simulate_sequence
     from snnmap.data.operator import OperatorSettings
-    from snnmap.training.ceiling import operator_scores
+    from snnmap.training.ceiling import operator_predictions, score
 
     rows = []
     for label, changes in tqdm(VARIANTS.items(), desc="operator settings", unit="setting"):
         settings = GeneratorSettings(operator=OperatorSettings().replace(**changes))
-        made = [simulate_sequence(i, seed, settings) for i in range(sequences)]
-        full, public, forward = operator_scores(made)
+        made = []
+        for index in range(sequences):
+            try:
+                made.append(simulate_sequence(index, seed, settings))
+            except RuntimeError:  # did not reach the goal within max_frames: such a setting cannot make a dataset
+                pass
+        full, public, forward = (score(name, out, [s.commands for s in made]) for name, out in operator_predictions(made).items())
         turning = sum(int((s.commands[:, 0] != s.commands[:, 1]).sum()) for s in made) / public.frames
-        rows.append({"setting": label, "frames": public.frames, "turn_frames": turning, "ceiling_mse": public.mse,
+        rows.append({"setting": label, "unfinished": sequences - len(made), "frames": public.frames, "turn_frames": turning, "ceiling_mse": public.mse,
                      "ceiling_binary_mse": public.binary_mse, "ceiling_error_rate": public.error_rate,
                      "ceiling_error_right": public.error_rate_right, "ceiling_error_left": public.error_rate_left,
                      "full_state_error_rate": full.error_rate, "forward_mse": forward.mse})
@@ -98,13 +110,13 @@ def main() -> int:
         print(_markdown(settings_table(args.sequences, args.seed)))
         return 0
     if args.data:
-        print(_markdown(dataset_table(args.data, args.fold, args.folds, args.model)))
+        _print_dataset(args.data, args)
         return 0
     from snnmap.data import generate_dataset
 
     with tempfile.TemporaryDirectory() as tmp:
         generate_dataset(f"{tmp}/data")
-        print(_markdown(dataset_table(f"{tmp}/data", args.fold, args.folds, args.model)))
+        _print_dataset(f"{tmp}/data", args)
     return 0
 
 

@@ -10,9 +10,9 @@ from snnmap.data import load_dataset, write_dataset
 from snnmap.data.arena import ARENAS, configuration_for
 from snnmap.data.generate import GeneratorSettings, _streams, simulate_drive, simulate_sequence
 from snnmap.data.operator import OperatorProfile, OperatorSettings, PauseRun, Turn
-from snnmap.data.rover import COMMANDS, FORWARD, LEFT, RIGHT
+from snnmap.data.rover import COMMANDS, FORWARD, LEFT, REVERSE, RIGHT
 from snnmap.errors import SnnmapError
-from snnmap.training.ceiling import expectation, operator_scores, score, score_table
+from snnmap.training.ceiling import FRAME_KINDS, breakdown_table, expectation, frame_kinds, operator_predictions, score, score_table
 
 PROFILE = OperatorProfile()
 DETERMINISTIC = OperatorSettings().replace(overshoot_prob=0.0, pause_prob=0.0, reverse_prob=0.0, initial_pause=(4,),
@@ -101,16 +101,27 @@ def test_operator_settings_route_changes_and_refuse_bad_values():
 def test_scores_of_the_operator_predictors_and_always_forward(tmp_path):
     made = [simulate_sequence(i, seed=1) for i in range(2)]
     loaded = list(load_dataset(write_dataset(made, tmp_path / "data")))
-    full, public, forward = operator_scores(loaded)
+    predictions = operator_predictions(loaded)
+    table = score_table(predictions, loaded).set_index("predictor")
     labels = np.concatenate([s.commands for s in loaded]).astype(float)
-    assert forward.mse == pytest.approx(((1 - labels) ** 2).mean()) and forward.error_rate == pytest.approx((labels < 0).mean())
-    assert public.frames == len(labels) and public.error_rate == pytest.approx((public.error_rate_right + public.error_rate_left) / 2)
-    table = score_table([full, public, forward])
-    assert list(table["binary_mse"]) == pytest.approx([4 * s.error_rate for s in (full, public, forward)])
+    forward, public = table.loc["always forward"], table.loc["operator, public state (ceiling)"]
+    assert forward["mse"] == pytest.approx(((1 - labels) ** 2).mean()) and forward["error_rate"] == pytest.approx((labels < 0).mean())
+    assert public["frames"] == len(labels) and public["error_rate"] == pytest.approx((public["error_rate_right"] + public["error_rate_left"]) / 2)
+    assert (table["binary_mse"] == 4 * table["error_rate"]).all()
+    assert table.loc["operator, full state", "error_rate"] <= public["error_rate"] < forward["error_rate"]
+    breakdown = breakdown_table(predictions, loaded).set_index("frames")
+    assert list(breakdown.index) == list(FRAME_KINDS) and breakdown["share_of_frames"].sum() == pytest.approx(1)
+    assert breakdown["always forward share"].sum() == pytest.approx(1) and breakdown.loc["forward held", "always forward error_rate"] == 0
     old = [dataclasses.replace(s, operator_p_full=None, operator_p_public=None, operator_pose=None) for s in made]
     assert load_dataset(write_dataset(old, tmp_path / "old"))[0].operator_p_public is None  # older datasets still load
     with pytest.raises(SnnmapError, match="no operator arrays.*regenerate"):
-        operator_scores(list(load_dataset(tmp_path / "old")))
+        operator_predictions(list(load_dataset(tmp_path / "old")))
+
+
+def test_frame_kinds_tell_held_keys_from_changes():
+    commands = np.array([FORWARD, FORWARD, LEFT, LEFT, RIGHT, FORWARD, REVERSE, REVERSE])
+    assert [FRAME_KINDS[k] for k in frame_kinds(commands)] == ["key changed or reverse", "forward held", "key changed or reverse",
+                                                                "turn or pause held"] + ["key changed or reverse"] * 4
 
 
 def test_score_counts_signs_per_channel_and_expectation_maps_commands():
@@ -119,3 +130,16 @@ def test_score_counts_signs_per_channel_and_expectation_maps_commands():
     s = score("x", [np.array([[0.5, 0.0], [1.0, -1.0]])], [np.array([[1, 1], [-1, -1]])])
     assert (s.error_rate_right, s.error_rate_left, s.frames) == (0.5, 0.5, 2) and s.mse == pytest.approx((0.25 + 1 + 4 + 0) / 4)
     assert FORWARD == COMMANDS[0]
+
+
+def test_data_generate_takes_operator_settings(tmp_path, capsys):
+    from snnmap.cli import main
+
+    out = tmp_path / "data"
+    assert main(["data", "generate", "-o", str(out), "--sequences", "1", "--operator", "pause_prob=0", "--operator", "stop_tolerance=0.1,0.12"]) == 0
+    assert "operator pause_prob=0 stop_tolerance=0.1,0.12" in capsys.readouterr().out
+    habits = load_dataset(out).generator["settings"]["operator"]["habits"]
+    assert habits["pause_prob"] == 0.0 and habits["stop_tolerance"] == [0.1, 0.12]
+    assert main(["data", "generate", "-o", str(tmp_path / "bad"), "--operator", "pause_prob"]) != 0
+    assert "--operator takes FIELD=VALUE" in capsys.readouterr().err
+    assert OperatorSettings().parse(["reaction_frames=1,3", "reaction_weights=0.5,0.5"]).reaction_frames == (1, 3)

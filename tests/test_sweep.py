@@ -304,7 +304,8 @@ def test_the_reduced_sweep_summary_joins_accuracy_and_cost(deployed):
     assert "Accuracy and cost on each chip" in text and "| generic-core |" in text
     html = files["html"].read_text()
     assert html.count("data:image/png;base64,") == sum(1 for p in files.values() if p.suffix == ".png")
-    assert_renders_cleanly(files["html"], images=sum(1 for p in files.values() if p.suffix == ".png"), tables=4)
+    assert "every alpha vs CNN" in html  # chips, energy, configurations, best alpha, every alpha: five tables
+    assert_renders_cleanly(files["html"], images=sum(1 for p in files.values() if p.suffix == ".png"), tables=5)
 
 
 def test_a_finished_compile_is_not_redone_and_targets_can_be_added(deployed, small_data, tmp_path, monkeypatch):

@@ -13,11 +13,14 @@ from snnmap.nn import GAINS
 
 
 def cmd_data_generate(args: argparse.Namespace) -> int:
-    from snnmap.data import generate_dataset
+    from snnmap.data import GeneratorSettings, generate_dataset
+    from snnmap.data.operator import OperatorSettings
 
-    dataset = generate_dataset(args.output, sequences=args.sequences, seed=args.seed, overwrite=args.overwrite)
+    settings = GeneratorSettings(operator=OperatorSettings().parse(args.operator))
+    dataset = generate_dataset(args.output, sequences=args.sequences, seed=args.seed, overwrite=args.overwrite, settings=settings)
     frames = sum(s.frames for s in dataset)
-    print(f"wrote {args.output}: {len(dataset)} sequences, {frames:,} frames (seed {args.seed})")
+    changed = f", operator {' '.join(args.operator)}" if args.operator else ""
+    print(f"wrote {args.output}: {len(dataset)} sequences, {frames:,} frames (seed {args.seed}{changed})")
     return 0
 
 
@@ -139,6 +142,9 @@ def register(sub) -> None:
     gen.add_argument("--sequences", type=positive, default=38, help="number of drives (default 38, as the paper)")
     gen.add_argument("--seed", type=seed, default=0, help="generator seed (default 0)")
     gen.add_argument("--overwrite", action="store_true", help="replace an existing dataset folder")
+    gen.add_argument("--operator", action="append", default=[], metavar="FIELD=VALUE",
+                     help="change an operator-model setting (repeatable; e.g. pause_prob=0, reaction_frames=1,2 reaction_weights=0.5,0.5; "
+                          "angles in radians; fields and meanings: README, snnmap.data.operator)")
     gen.set_defaults(run=cmd_data_generate)
     show = actions.add_parser("show", help="print a dataset's per-sequence table; with -o write PNG figures",
                               description="Print one row per sequence; with -o also write the first 20 spike frames of a sequence and the trajectories as PNGs.")

@@ -4,8 +4,13 @@ One drive, at 10 fps (frame k at t_k = k / fps): the operator looks at the (dela
 rover and presses a key C_k, the rover drives with it for one frame at 100 Hz, the LIDAR
 samples continuously along the true trajectory, the EKF fuses encoder odometry with the
 modelled scan-matching pose, and frame k stores (spike image of the scan up to t_k, EKF
-state at t_k, C_k). A generated drive ends on the frame the operator sees the rover at
-the goal (that frame is not stored). The paper gives both "about 1 minute" and "around
+state at t_k, C_k), plus what the operator decided C_k from: the pose it perceived and
+its distributions over the four keys given its full and its public state
+(:class:`~snnmap.data.operator.Decision`; the predictability ceiling,
+:mod:`snnmap.training.ceiling`). The operators are drawn from
+``GeneratorSettings.operator`` (:class:`~snnmap.data.operator.OperatorSettings`, stored
+in the manifest; ``snnmap data generate --operator FIELD=VALUE``). A generated drive ends
+on the frame the operator sees the rover at the goal (that frame is not stored). The paper gives both "about 1 minute" and "around
 200 frames" at 10 fps per sequence; the rooms here are sized for the latter (20-25 s).
 
 Determinism: sequence i of a dataset with seed s draws everything from

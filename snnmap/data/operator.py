@@ -186,6 +186,25 @@ class OperatorSettings:
         habits = {k: v for k, v in changes.items() if k not in own}
         return dataclasses.replace(self, habits=dataclasses.replace(self.habits, **habits), **own)
 
+    def parse(self, items: list[str]) -> OperatorSettings:
+        """A copy with ``FIELD=VALUE`` changes (the command line's ``--operator``): a number, or
+        comma-separated numbers for a tuple field; angles in radians, as the fields are."""
+        defaults = {f.name: getattr(self.habits, f.name) for f in dataclasses.fields(OperatorProfile)}
+        defaults.update({f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "habits"})
+        changes = {}
+        for item in items:
+            name, sep, text = item.partition("=")
+            name = name.strip().replace("-", "_")
+            if not sep or name not in defaults:
+                raise SnnmapError(f"--operator takes FIELD=VALUE with FIELD one of {', '.join(sorted(defaults))}, not {item!r}")
+            kind = type(defaults[name][0]) if isinstance(defaults[name], tuple) else type(defaults[name])
+            try:
+                values = tuple(kind(float(v)) if kind is int and float(v).is_integer() else kind(v) for v in text.split(","))
+            except ValueError:
+                raise SnnmapError(f"--operator {name}: {text!r} is not {'a list of ' if isinstance(defaults[name], tuple) else ''}{kind.__name__}") from None
+            changes[name] = values if isinstance(defaults[name], tuple) else values[0]
+        return self.replace(**changes)
+
     def draw(self, rng: np.random.Generator) -> OperatorProfile:
         """One sequence's operator: the habits with its reaction delay, anticipation and initial pause."""
         return dataclasses.replace(

@@ -70,26 +70,53 @@ def expectation(p: np.ndarray) -> np.ndarray:
     return np.asarray(p, dtype=float) @ CHANNELS
 
 
-def operator_scores(sequences: list) -> list[Score]:
-    """The operator-state predictors (full, public) and always forward on ``sequences``
-    (:class:`snnmap.data.Sequence`, generated with the operator arrays)."""
+def operator_predictions(sequences: list) -> dict[str, list[np.ndarray]]:
+    """E[c] ``[T, 2]`` per sequence of the operator-state predictors (full, public) and of always
+    forward, by name, on ``sequences`` (:class:`snnmap.data.Sequence`, generated with the operator arrays)."""
     stale = [s.name for s in sequences if any(getattr(s, key) is None for key in OPERATOR_PREDICTORS)]
     if stale:
         raise SnnmapError(f"sequence {stale[0]} has no operator arrays (a dataset from an older snnmap, or real recordings); "
                           "regenerate it with 'snnmap data generate -o DIR --overwrite'")
-    labels = [s.commands for s in sequences]
-    scores = [score(name, [expectation(getattr(s, key)) for s in sequences], labels) for key, name in OPERATOR_PREDICTORS.items()]
-    return scores + [score("always forward", [np.ones(s.commands.shape) for s in sequences], labels)]
+    out = {name: [expectation(getattr(s, key)) for s in sequences] for key, name in OPERATOR_PREDICTORS.items()}
+    return {**out, "always forward": [np.ones(s.commands.shape) for s in sequences]}
 
 
-def model_score(name: str, model: nn.Module, sequences: list) -> Score:
-    """A trained model's figures on ``sequences``, run as the sweep evaluates it."""
+def model_predictions(model: nn.Module, sequences: list) -> list[np.ndarray]:
+    """A trained model's outputs ``[T, 2]`` per sequence, run as the sweep evaluates it."""
     ev = evaluate(model, [to_series(s) for s in sequences])
-    return Score(name, ev.frames, ev.mse, ev.error_rate, *ev.channel_error_rates)
+    return [ev.outputs[s.name] for s in sequences]
 
 
-def score_table(scores: Iterable[Score]) -> pd.DataFrame:
-    """One row per score: predictor, frames, mse, binary_mse, error_rate, error_rate_right, error_rate_left."""
-    rows = [{**asdict(s), "binary_mse": s.binary_mse} for s in scores]
-    columns = ["predictor", "frames", "mse", "binary_mse", "error_rate", "error_rate_right", "error_rate_left"]
-    return pd.DataFrame(rows, columns=columns)
+def score_table(predictions: dict[str, list[np.ndarray]], sequences: list) -> pd.DataFrame:
+    """One row per predictor: predictor, frames, mse, binary_mse, error_rate, error_rate_right, error_rate_left."""
+    labels = [s.commands for s in sequences]
+    rows = [{**asdict(s), "binary_mse": s.binary_mse} for s in (score(name, out, labels) for name, out in predictions.items())]
+    return pd.DataFrame(rows, columns=["predictor", "frames", "mse", "binary_mse", "error_rate", "error_rate_right", "error_rate_left"])
+
+
+FRAME_KINDS = ("forward held", "turn or pause held", "key changed or reverse")
+
+
+def frame_kinds(commands: np.ndarray) -> np.ndarray:
+    """Per frame, the index into :data:`FRAME_KINDS`: forward or a turning key held from the
+    previous frame, else a change of key (a turn starting or ending, every frame of a pause;
+    the first frame counts as changed) or a reverse."""
+    changed = np.ones(len(commands), bool)
+    changed[1:] = (commands[1:] != commands[:-1]).any(axis=1)
+    forward, turning = (commands > 0).all(axis=1), commands[:, 0] != commands[:, 1]
+    return np.where(changed | ~(forward | turning), 2, np.where(turning, 1, 0))
+
+
+def breakdown_table(predictions: dict[str, list[np.ndarray]], sequences: list) -> pd.DataFrame:
+    """Where each predictor's sign errors fall: per :data:`FRAME_KINDS`, its share of the frames
+    and, per predictor, the error rate on those frames (``<name> error_rate``) and the share of
+    the predictor's errors that are there (``<name> share``)."""
+    kinds = np.concatenate([frame_kinds(s.commands) for s in sequences])
+    labels = np.concatenate([s.commands for s in sequences]).astype(float)
+    table = pd.DataFrame({"frames": list(FRAME_KINDS), "share_of_frames": [float((kinds == k).mean()) for k in range(len(FRAME_KINDS))]})
+    for name, outputs in predictions.items():
+        wrong = ((np.concatenate(outputs) > 0) != (labels > 0)).mean(axis=1)
+        total = wrong.sum()
+        table[f"{name} error_rate"] = [float(wrong[kinds == k].mean()) if (kinds == k).any() else np.nan for k in range(len(FRAME_KINDS))]
+        table[f"{name} share"] = [float(wrong[kinds == k].sum() / total) if total else np.nan for k in range(len(FRAME_KINDS))]
+    return table
