@@ -35,7 +35,7 @@ from snnmap.data.arena import CONFIGURATIONS, Arena, configuration_for, get_aren
 from snnmap.data.dataset import Dataset, Sequence, load_dataset, write_dataset
 from snnmap.data.ekf import EkfNoise, odometry, run_ekf, scan_match
 from snnmap.data.lidar import LidarSpec, Scans, scan_frames
-from snnmap.data.operator import Operator, OperatorSettings, one_hot
+from snnmap.data.operator import Decision, Operator, OperatorSettings, one_hot
 from snnmap.data.rover import LEFT, RIGHT, RoverSpec, RoverState, RoverVariation, drive
 from snnmap.data.spikes import SpikeGrid, spike_frames
 from snnmap.errors import SnnmapError
@@ -106,7 +106,7 @@ def simulate_drive(
     poses = [np.array([state.x, state.y, state.theta])]
     states = [state]
     commands: list[tuple[int, int]] = []
-    decisions: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    decisions: list[Decision] = []
     motions = []
     reached = False
     while len(commands) < limit:
@@ -115,11 +115,10 @@ def simulate_drive(
             reached = True
             if stop_at_goal:
                 break
-            command = LEFT if len(commands) % 2 == 0 else RIGHT
-            decisions.append((poses[-1], one_hot(command), one_hot(command)))
-        else:
-            command = decision.command
-            decisions.append((decision.perceived, decision.full, decision.public))
+            command = LEFT if len(commands) % 2 == 0 else RIGHT  # the scripted wobble at the goal: certain
+            decision = Decision(command, operator.perceive(poses, commands), one_hot(command), one_hot(command))
+        decisions.append(decision)
+        command = decision.command
         commands.append(command)
         state, motion = drive(spec, variation, state, command, frame_dt, rng)
         motions.append(motion)
@@ -160,9 +159,9 @@ def simulate_drive(
         trajectory=traj,
         encoder=encoder,
         reached_goal=reached,
-        perceived=np.array([d[0] for d in decisions]),
-        odds_full=np.array([d[1] for d in decisions]),
-        odds_public=np.array([d[2] for d in decisions]),
+        perceived=np.array([d.perceived for d in decisions]),
+        odds_full=np.array([d.full for d in decisions]),
+        odds_public=np.array([d.public for d in decisions]),
     )
 
 

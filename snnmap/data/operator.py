@@ -121,8 +121,6 @@ def plan_path(arena: Arena, start: np.ndarray, goal: np.ndarray, margin: float) 
     return np.array(path[::-1])
 
 
-
-
 @dataclass(frozen=True)
 class OperatorProfile:
     """One operator's habits (angles in radians, probabilities per frame); the fields, their
@@ -147,7 +145,8 @@ class OperatorProfile:
             (self.reaction_frames >= 0, "reaction_frames must be >= 0"),
             (0.0 <= self.anticipation, "anticipation must be >= 0"),
             (0.0 < self.start_tolerance < math.pi, "start_tolerance must lie in (0, pi) rad"),
-            (0.0 <= self.stop_tolerance[0] <= self.stop_tolerance[1], "stop_tolerance must be (low, high) with 0 <= low <= high"),
+            (len(self.stop_tolerance) == 2 and 0.0 <= self.stop_tolerance[0] <= self.stop_tolerance[1],
+             "stop_tolerance must be (low, high) with 0 <= low <= high"),
             (0.0 <= self.overshoot_prob <= 1.0, "overshoot_prob must lie in [0, 1]"),
             (min(self.pause_prob, self.reverse_prob) >= 0 and self.pause_prob + self.reverse_prob <= 1, "pause_prob + reverse_prob must lie in [0, 1]"),
             (len(self.pause_frames) > 0 and all(n >= 2 and n % 2 == 0 for n in self.pause_frames), "pause_frames must be even lengths >= 2"),
@@ -172,37 +171,42 @@ class OperatorSettings:
     def __post_init__(self) -> None:
         if len(self.reaction_frames) != len(self.reaction_weights) or not math.isclose(sum(self.reaction_weights), 1.0):
             raise SnnmapError("operator settings: reaction_weights must give one weight per reaction_frames entry, summing to 1")
-        if not 0.0 <= self.anticipation[0] <= self.anticipation[1]:
+        if len(self.anticipation) != 2 or not 0.0 <= self.anticipation[0] <= self.anticipation[1]:
             raise SnnmapError("operator settings: anticipation must be a range (low, high) with 0 <= low <= high")
         if not self.initial_pause or min(self.initial_pause) < 0:
             raise SnnmapError("operator settings: initial_pause must list lengths >= 0")
 
+    def values(self) -> dict[str, object]:
+        """Every setting by name: the habits', then these settings' own (which the per-sequence
+        draw puts in place of the habits' reaction_frames, anticipation and initial_pause)."""
+        values = {f.name: getattr(self.habits, f.name) for f in dataclasses.fields(OperatorProfile)}
+        return {**values, **{f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "habits"}}
+
     def replace(self, **changes) -> OperatorSettings:
-        """A copy with fields of these settings or of their habits changed, by name."""
-        unknown = set(changes) - {f.name for f in dataclasses.fields(self)} - {f.name for f in dataclasses.fields(OperatorProfile)}
+        """A copy with settings changed by name (see :meth:`values`)."""
+        unknown = sorted(set(changes) - set(self.values()))
         if unknown:
-            raise SnnmapError(f"unknown operator setting {sorted(unknown)[0]!r}")
-        own = {k: v for k, v in changes.items() if k in {f.name for f in dataclasses.fields(self)} and k != "habits"}
-        habits = {k: v for k, v in changes.items() if k not in own}
-        return dataclasses.replace(self, habits=dataclasses.replace(self.habits, **habits), **own)
+            raise SnnmapError(f"unknown operator setting {unknown[0]!r}")
+        own = {f.name for f in dataclasses.fields(self)} - {"habits"}
+        habits = dataclasses.replace(self.habits, **{k: v for k, v in changes.items() if k not in own})
+        return dataclasses.replace(self, habits=habits, **{k: v for k, v in changes.items() if k in own})
 
     def parse(self, items: list[str]) -> OperatorSettings:
         """A copy with ``FIELD=VALUE`` changes (the command line's ``--operator``): a number, or
         comma-separated numbers for a tuple field; angles in radians, as the fields are."""
-        defaults = {f.name: getattr(self.habits, f.name) for f in dataclasses.fields(OperatorProfile)}
-        defaults.update({f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "habits"})
-        changes = {}
+        current, changes = self.values(), {}
         for item in items:
             name, sep, text = item.partition("=")
             name = name.strip().replace("-", "_")
-            if not sep or name not in defaults:
-                raise SnnmapError(f"--operator takes FIELD=VALUE with FIELD one of {', '.join(sorted(defaults))}, not {item!r}")
-            kind = type(defaults[name][0]) if isinstance(defaults[name], tuple) else type(defaults[name])
+            if not sep or name not in current:
+                raise SnnmapError(f"--operator takes FIELD=VALUE with FIELD one of {', '.join(sorted(current))}, not {item!r}")
+            many = isinstance(current[name], tuple)
+            kind = type(current[name][0] if many else current[name])
             try:
                 values = tuple(kind(float(v)) if kind is int and float(v).is_integer() else kind(v) for v in text.split(","))
             except ValueError:
-                raise SnnmapError(f"--operator {name}: {text!r} is not {'a list of ' if isinstance(defaults[name], tuple) else ''}{kind.__name__}") from None
-            changes[name] = values if isinstance(defaults[name], tuple) else values[0]
+                raise SnnmapError(f"--operator {name}: {text!r} is not {'a list of ' if many else ''}{kind.__name__}") from None
+            changes[name] = values if many else values[0]
         return self.replace(**changes)
 
     def draw(self, rng: np.random.Generator) -> OperatorProfile:
