@@ -260,6 +260,7 @@ def test_a_reduced_sweep_records_on_chip_accuracy_and_cost_per_target(deployed):
     assert (snn["verified_frames"] == snn["test_frames"]).all() and snn["onchip_mse"].between(0, 4).all()
     # the motor commands are +-1 spikes, so the MSE is 4 x the error rate, on the chip as in float
     assert np.allclose(snn["onchip_mse"], 4 * snn["onchip_error_rate"])
+    assert np.allclose((snn["onchip_error_rate_right"] + snn["onchip_error_rate_left"]) / 2, snn["onchip_error_rate"])
     assert (snn["sops_per_frame"] >= snn["sops_weights_per_frame"]).all() and (snn["sops_weights_per_frame"] > 0).all()
     terms = snn[[c for c in runs.columns if c.startswith("energy_") and c.endswith("_per_frame_pj") and c != "energy_per_frame_pj"]]
     assert terms.shape[1] == 8 and np.allclose(terms.sum(axis=1), snn["energy_per_frame_pj"])

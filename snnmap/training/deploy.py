@@ -7,7 +7,8 @@ cost report on the test sequences cut to the same length, batched), then verifie
 simulator against the PyTorch integer reference on every frame of every *test* sequence,
 each from zero state (:func:`snnmap.verify_dataset.check_sequences`). The simulator's output
 spikes are the chip's motor commands (2s - 1); their MSE against the labels, pooled over all
-test frames and both channels as the float test MSE is, is ``onchip_mse``. The per-frame
+test frames and both channels as the float test MSE is, is ``onchip_mse``, next to the
+sign-error rate, pooled and per channel (``onchip_error_rate``, ``_right``, ``_left``). The per-frame
 cost figures sum each test sequence's cost-report totals and divide by the test frames
 (latency: the frame-weighted mean of the mean timestep latency).
 
@@ -32,12 +33,13 @@ import numpy as np
 
 from snnmap.errors import SnnmapError
 from snnmap.training.data import Series, TrainingData
+from snnmap.training.train import sign_errors
 
 STATUSES = ("ok", "mismatch", "refused", "cnn", "pending")
 ENERGY_TERMS = ("sops", "updates_active", "updates_inactive", "packets", "hops_ew", "hops_ns", "dense_macs", "static")
 TARGET_COLUMNS = (
     "target", "status", "reason", "bit_exact", "verified_frames", "verified_sequences", "onchip_mse", "onchip_error_rate",
-    "onchip_spurious_rate", "onchip_missed_rate", "sops_per_frame", "sops_weights_per_frame", "macs_per_frame",
+    "onchip_spurious_rate", "onchip_missed_rate", "onchip_error_rate_right", "onchip_error_rate_left", "sops_per_frame", "sops_weights_per_frame", "macs_per_frame",
     "energy_per_frame_pj", *(f"energy_{t}_per_frame_pj" for t in ENERGY_TERMS), "compute_only_pj_per_frame",
     "memory_inclusive_pj_per_frame", "latency_us", "latency_cycles", "cores", "chips", "neurons", "synapses", "memory_bits",
     "compiled_dir",
@@ -59,6 +61,8 @@ class Deployment:
     onchip_error_rate: float = math.nan
     onchip_spurious_rate: float = math.nan
     onchip_missed_rate: float = math.nan
+    onchip_error_rate_right: float = math.nan
+    onchip_error_rate_left: float = math.nan
     sops_per_frame: float = math.nan
     sops_weights_per_frame: float = math.nan
     macs_per_frame: float = math.nan
@@ -135,22 +139,23 @@ def deploy_snn(model_file: str | Path, data: TrainingData, train_names: list[str
         return Deployment(target, "refused", " ".join(str(exc).split()))
     verdict, checks = check_sequences(outdir, data.root, test_names, workers=1, progress=False)
     labels = {s.name: s.commands.astype(np.float64) for s in data.select(test_names)}
-    squared = spurious = missed = cells = 0.0
+    squared, spurious, missed = 0.0, np.zeros(2), np.zeros(2)
     for check in checks:
         (spikes,) = check.outputs.values()  # the paper's network has one output: two motor neurons
         command = np.where(spikes.reshape(len(spikes), -1) > 0, 1.0, -1.0)
         label = labels[check.name]
         squared += float(((command - label) ** 2).sum())
-        spurious += float(((command > 0) & (label < 0)).sum())
-        missed += float(((command < 0) & (label > 0)).sum())
-        cells += label.size
+        wrong = sign_errors(command, label)
+        spurious, missed = spurious + wrong[0], missed + wrong[1]
     frames = sum(c.frames for c in checks)
+    cells, channels = 2 * frames, (spurious + missed) / frames
     total = lambda key: sum(float(c.totals[key] or 0.0) for c in checks)  # noqa: E731
     first = checks[0].totals
     reason = "" if verdict.exact else " ".join(verdict.line().split("\n")[-1].split())
     return Deployment(
         target, "ok" if verdict.exact else "mismatch", reason, float(verdict.exact), frames, len(checks),
-        squared / cells, (spurious + missed) / cells, spurious / cells, missed / cells,
+        squared / cells, float((spurious + missed).sum()) / cells, float(spurious.sum()) / cells, float(missed.sum()) / cells,
+        float(channels[0]), float(channels[1]),
         total("sops") / frames, total("sops_weights") / frames, float(first["macs_per_step"]), total("energy_pj") / frames,
         *(total(f"energy_{t}_pj") / frames for t in ENERGY_TERMS),
         total("snn_compute_pj") / frames, total("snn_memory_pj") / frames,

@@ -93,7 +93,7 @@ def summary_table(runs: pd.DataFrame) -> pd.DataFrame:
 
 
 _CHIP_STATS = ("test_mse", "onchip_mse", "energy_per_frame_pj", "latency_us")
-_CHIP_MEANS = ("onchip_error_rate", "sops_per_frame", "sops_weights_per_frame", "macs_per_frame", "energy_sops_per_frame_pj",
+_CHIP_MEANS = ("onchip_error_rate", "onchip_error_rate_right", "onchip_error_rate_left", "sops_per_frame", "sops_weights_per_frame", "macs_per_frame", "energy_sops_per_frame_pj",
                "energy_updates_active_per_frame_pj", "energy_updates_inactive_per_frame_pj", "energy_packets_per_frame_pj",
                "energy_hops_ew_per_frame_pj", "energy_hops_ns_per_frame_pj", "energy_dense_macs_per_frame_pj",
                "energy_static_per_frame_pj", "compute_only_pj_per_frame", "memory_inclusive_pj_per_frame", "cores", "chips",
