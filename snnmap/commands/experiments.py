@@ -13,11 +13,14 @@ from snnmap.nn import GAINS
 
 
 def cmd_data_generate(args: argparse.Namespace) -> int:
-    from snnmap.data import generate_dataset
+    from snnmap.data import GeneratorSettings, generate_dataset
+    from snnmap.data.operator import OperatorSettings
 
-    dataset = generate_dataset(args.output, sequences=args.sequences, seed=args.seed, overwrite=args.overwrite)
+    settings = GeneratorSettings(operator=OperatorSettings().parse(args.operator))
+    dataset = generate_dataset(args.output, sequences=args.sequences, seed=args.seed, overwrite=args.overwrite, settings=settings)
     frames = sum(s.frames for s in dataset)
-    print(f"wrote {args.output}: {len(dataset)} sequences, {frames:,} frames (seed {args.seed})")
+    changed = f", operator {' '.join(args.operator)}" if args.operator else ""
+    print(f"wrote {args.output}: {len(dataset)} sequences, {frames:,} frames (seed {args.seed}{changed})")
     return 0
 
 
@@ -70,7 +73,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     m, ev = result.metadata, result.evaluation
     leak = f" alpha {spec.alpha:g} gain {spec.gain}" if snn else ""
     print(f"wrote {args.output}: {spec.model}{leak}, fold {spec.fold}/{spec.folds}, {args.epochs} epoch{'s' if args.epochs != 1 else ''} in {m['elapsed_s']:.1f} s on {m['settings']['device']}: "
-          f"train loss {m['train_loss'][-1]:.4g}, test MSE {ev.mse:.4g} over {ev.frames} frames of {len(m['test_sequences'])} sequences")
+          f"train loss {m['train_loss'][-1]:.4g}, test MSE {ev.mse:.4g}, sign errors {ev.error_rate:.2%} of channel-frames "
+          f"(right {ev.channel_error_rates[0]:.2%}, left {ev.channel_error_rates[1]:.2%}) over {ev.frames} frames of {len(m['test_sequences'])} sequences")
     return 0
 
 
@@ -138,6 +142,9 @@ def register(sub) -> None:
     gen.add_argument("--sequences", type=positive, default=38, help="number of drives (default 38, as the paper)")
     gen.add_argument("--seed", type=seed, default=0, help="generator seed (default 0)")
     gen.add_argument("--overwrite", action="store_true", help="replace an existing dataset folder")
+    gen.add_argument("--operator", action="append", default=[], metavar="FIELD=VALUE",
+                     help="change an operator-model setting (repeatable; e.g. pause_prob=0, reaction_frames=1,2 reaction_weights=0.5,0.5; "
+                          "angles in radians; fields and meanings: README, snnmap.data.operator)")
     gen.set_defaults(run=cmd_data_generate)
     show = actions.add_parser("show", help="print a dataset's per-sequence table; with -o write PNG figures",
                               description="Print one row per sequence; with -o also write the first 20 spike frames of a sequence and the trajectories as PNGs.")

@@ -4,8 +4,13 @@ One drive, at 10 fps (frame k at t_k = k / fps): the operator looks at the (dela
 rover and presses a key C_k, the rover drives with it for one frame at 100 Hz, the LIDAR
 samples continuously along the true trajectory, the EKF fuses encoder odometry with the
 modelled scan-matching pose, and frame k stores (spike image of the scan up to t_k, EKF
-state at t_k, C_k). A generated drive ends on the frame the operator sees the rover at
-the goal (that frame is not stored). The paper gives both "about 1 minute" and "around
+state at t_k, C_k), plus what the operator decided C_k from: the pose it perceived and
+its distributions over the four keys given its full and its public state
+(:class:`~snnmap.data.operator.Decision`; the predictability ceiling,
+:mod:`snnmap.training.ceiling`). The operators are drawn from
+``GeneratorSettings.operator`` (:class:`~snnmap.data.operator.OperatorSettings`, stored
+in the manifest; ``snnmap data generate --operator FIELD=VALUE``). A generated drive ends
+on the frame the operator sees the rover at the goal (that frame is not stored). The paper gives both "about 1 minute" and "around
 200 frames" at 10 fps per sequence; the rooms here are sized for the latter (20-25 s).
 
 Determinism: sequence i of a dataset with seed s draws everything from
@@ -30,7 +35,7 @@ from snnmap.data.arena import CONFIGURATIONS, Arena, configuration_for, get_aren
 from snnmap.data.dataset import Dataset, Sequence, load_dataset, write_dataset
 from snnmap.data.ekf import EkfNoise, odometry, run_ekf, scan_match
 from snnmap.data.lidar import LidarSpec, Scans, scan_frames
-from snnmap.data.operator import Operator, OperatorProfile
+from snnmap.data.operator import Decision, Operator, OperatorSettings, one_hot
 from snnmap.data.rover import LEFT, RIGHT, RoverSpec, RoverState, RoverVariation, drive
 from snnmap.data.spikes import SpikeGrid, spike_frames
 from snnmap.errors import SnnmapError
@@ -48,6 +53,7 @@ class GeneratorSettings:
     lidar: LidarSpec = field(default_factory=LidarSpec)
     grid: SpikeGrid = field(default_factory=SpikeGrid)
     ekf: EkfNoise = field(default_factory=EkfNoise)
+    operator: OperatorSettings = field(default_factory=OperatorSettings)
 
     def to_dict(self) -> dict:
         """JSON-ready nested dict."""
@@ -69,6 +75,9 @@ class Drive:
     trajectory: np.ndarray  # [P, 3] true poses, theta unwrapped
     encoder: np.ndarray  # [T, steps, 2] measured wheel speeds during the frame before k
     reached_goal: bool
+    perceived: np.ndarray  # [T, 3] the pose the operator decided from (x, y, theta)
+    odds_full: np.ndarray  # [T, 4] P(command) over COMMANDS given the operator's full state
+    odds_public: np.ndarray  # [T, 4] the same given its public state (snnmap.data.operator)
 
 
 def _streams(seed: int, index: int) -> tuple[np.random.Generator, ...]:
@@ -91,21 +100,25 @@ def simulate_drive(
     spec, frame_dt = settings.rover, 1.0 / settings.fps
     limit = settings.max_frames if max_frames is None else max_frames
     variation = RoverVariation.draw(rng)
-    operator = Operator(arena, spec, OperatorProfile.draw(rng), rng)
+    operator = Operator(arena, spec, settings.operator.draw(rng), rng)
     x0, y0 = np.asarray(arena.start) + rng.normal(0.0, settings.start_jitter_xy, 2)
     state = RoverState(float(x0), float(y0), arena.start_heading + float(rng.normal(0.0, settings.start_jitter_theta)))
     poses = [np.array([state.x, state.y, state.theta])]
     states = [state]
     commands: list[tuple[int, int]] = []
+    decisions: list[Decision] = []
     motions = []
     reached = False
     while len(commands) < limit:
-        command = operator.command(poses, commands)
-        if command is None:
+        decision = operator.decide(poses, commands)
+        if decision is None:
             reached = True
             if stop_at_goal:
                 break
-            command = LEFT if len(commands) % 2 == 0 else RIGHT
+            command = LEFT if len(commands) % 2 == 0 else RIGHT  # the scripted wobble at the goal: certain
+            decision = Decision(command, operator.perceive(poses, commands), one_hot(command), one_hot(command))
+        decisions.append(decision)
+        command = decision.command
         commands.append(command)
         state, motion = drive(spec, variation, state, command, frame_dt, rng)
         motions.append(motion)
@@ -146,6 +159,9 @@ def simulate_drive(
         trajectory=traj,
         encoder=encoder,
         reached_goal=reached,
+        perceived=np.array([d.perceived for d in decisions]),
+        odds_full=np.array([d.full for d in decisions]),
+        odds_public=np.array([d.public for d in decisions]),
     )
 
 
@@ -169,6 +185,9 @@ def simulate_sequence(index: int, seed: int = 0, settings: GeneratorSettings | N
         scan_quality=run.scans.quality,
         scan_lengths=np.full(frames, samples, dtype=np.int32),
         truth=run.truth.astype(np.float32),
+        operator_pose=run.perceived.astype(np.float32),
+        operator_p_full=run.odds_full.astype(np.float32),
+        operator_p_public=run.odds_public.astype(np.float32),
     )
 
 
