@@ -32,11 +32,10 @@ def die_with_parent(parent: int) -> None:
 
 
 def init_worker(parent: int, initializer: str, *args) -> None:
-    """Pool initializer: ignore SIGINT and leave with ``parent`` first, before anything heavy is
-    imported (a worker still importing torch would outlive a killed parent), then run
+    """Pool initializer: leave with ``parent`` first, before anything heavy is imported (a
+    worker still importing torch would outlive a killed parent), then run
     ``initializer`` ("module:function") with ``args``. Pass it with the initializer's name, so
     that unpickling it imports only this module; a task calls :func:`check_worker` first."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(parent)
     module, _, function = initializer.partition(":")
     try:

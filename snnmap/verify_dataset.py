@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,7 +60,9 @@ def _load(outdir: str, against: str, root: str, details: bool = False) -> None:
 
 
 def _init_worker(outdir: str, against: str, root: str, threads: int, details: bool = False) -> None:
-    """A worker's set-up (after :func:`snnmap.processes.init_worker`): ``threads`` torch threads, load the program."""
+    """A worker's set-up (after :func:`snnmap.processes.init_worker`): ignore SIGINT (the command
+    ends its workers), ``threads`` torch threads, load the program."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     import torch
 
     torch.set_num_threads(threads)

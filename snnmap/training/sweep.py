@@ -57,7 +57,7 @@ import numpy as np
 from snnmap.atomic import atomic_write
 from snnmap.errors import SnnmapError
 from snnmap.nn import GAINS
-from snnmap.processes import die_with_parent
+from snnmap.processes import check_worker, init_worker
 from snnmap.training import train as _train
 from snnmap.training.data import TrainingData, load_training_data
 from snnmap.training.deploy import TARGET_COLUMNS, Deployment, deploy_cnn, deploy_snn, target_dirname
@@ -401,8 +401,8 @@ def _local(data: TrainingData, todo: list[RunSpec], settings: TrainSettings, wor
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     threads = threads or max(1, (os.cpu_count() or 1) // workers)
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker,
-                               initargs=(data.root, threads, os.getpid()))
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=init_worker,
+                               initargs=(os.getpid(), f"{__name__}:_init_worker", data.root, threads))
     ready: list = []
     try:
         pending = {pool.submit(_worker_run, spec, settings) for spec in todo}
@@ -441,13 +441,13 @@ def _stop_workers(pool) -> None:
 _WORKER_DATA: TrainingData | None = None
 
 
-def _init_worker(root: str, threads: int, parent: int) -> None:
+def _init_worker(root: str, threads: int) -> None:
+    """A worker's set-up (after :func:`snnmap.processes.init_worker`, which ties it to the sweep)."""
     import torch
 
     global _WORKER_DATA
     from tqdm.std import tqdm
 
-    die_with_parent(parent)
     # tqdm's default lock is a named multiprocessing semaphore; a worker that is ended
     # (interrupt, or its driver killed) would leak it, and Python's resource tracker warns
     tqdm.set_lock(threading.RLock())
@@ -456,7 +456,7 @@ def _init_worker(root: str, threads: int, parent: int) -> None:
 
 
 def _worker_run(spec: RunSpec, settings: TrainSettings) -> RunResult:
-    assert _WORKER_DATA is not None
+    check_worker()
     return _one(_WORKER_DATA, spec, settings)
 
 
