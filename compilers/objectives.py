@@ -40,18 +40,23 @@ def interleaved_order(order: np.ndarray, bits: np.ndarray, layer_of: np.ndarray,
     """``order`` with the neurons of memory-bound layers spread among the light ones.
 
     ``bits[i]`` is neuron i's synapse bits, ``layer_of[i]`` its layer. Core by core: the most
-    heavy neurons (next in order) that still leave room for light ones to fill the core's
-    neuron count within its synapse memory, then those light neurons."""
+    heavy neurons (next in order, of one layer) that still leave room for light ones to fill
+    the core's neuron count within its synapse memory, then those light neurons. A heavy layer
+    starts a core of its own: every source feeding it sends one packet and holds one routing
+    entry per core the layer spans, so a layer run on from the last one's tail costs its
+    sources a route each (the wide network's pool3 -> fc1: 5 routes instead of 4, over the
+    fan-out budget)."""
     core = target.core
     slots, capacity = core.neurons_per_core, core.synapse_memory_bits
     mean = np.bincount(layer_of, weights=bits) / np.maximum(np.bincount(layer_of), 1)
     heavy = mean[layer_of[order]] * slots > capacity
     streams = [order[heavy], order[~heavy]]
     sums = [np.concatenate([[0], np.cumsum(bits[s])]) for s in streams]
+    layer_end = np.append(_run_ends(layer_of[streams[0]]), streams[0].size)  # a core holds one heavy layer at most
     h = light = 0
     parts = []
     while h < streams[0].size or light < streams[1].size:
-        k = np.arange(min(slots, streams[0].size - h) + 1)
+        k = np.arange(min(slots, layer_end[h] - h) + 1)
         fill = np.minimum(slots - k, streams[1].size - light)
         total = sums[0][h + k] - sums[0][h] + sums[1][light + fill] - sums[1][light]
         fits = np.flatnonzero(total <= capacity)
@@ -62,6 +67,13 @@ def interleaved_order(order: np.ndarray, bits: np.ndarray, layer_of: np.ndarray,
             break
         h, light = h + take, light + int(fill[take])
     return np.concatenate(parts)
+
+
+def _run_ends(values: np.ndarray) -> np.ndarray:
+    """For every position, the end (exclusive) of the run of equal values it lies in."""
+    starts = np.flatnonzero(np.diff(values)) + 1
+    ends = np.append(starts, values.size)
+    return np.repeat(ends, np.diff(np.concatenate([[0], ends])))
 
 
 def stripes(order: np.ndarray, layer_of: np.ndarray, cores: int) -> np.ndarray:

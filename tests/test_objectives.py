@@ -84,6 +84,19 @@ def test_interleaving_fills_every_core_with_neurons_and_memory():
     assert all(bits[c].sum() <= capacity for c in cores)
 
 
+def test_each_heavy_layer_starts_a_core_so_its_sources_reach_the_fewest_cores():
+    """Heavy layers A (600) and B (500), at most 527 heavy per core beside light neurons: run on from A's
+    tail, B would span two cores and every source feeding B would send two packets; it starts a core instead."""
+    slots, capacity = TARGET.core.neurons_per_core, TARGET.core.synapse_memory_bits
+    bits = np.concatenate([np.full(1100, capacity // 600), np.full(4 * slots - 1100, capacity // 4096)])
+    layer_of = np.repeat([0, 1, 2], [600, 500, 4 * slots - 1100])
+    order = interleaved_order(np.arange(bits.size), bits, layer_of, TARGET)
+    core_of = np.empty(bits.size, np.int64)
+    core_of[order] = np.arange(bits.size) // slots
+    assert np.unique(core_of[layer_of == 1]).size == 1 and np.unique(core_of[layer_of == 0]).size == 2
+    assert all(np.bincount(core_of, weights=bits) <= capacity) and np.bincount(core_of).max() == slots
+
+
 def test_stripes_put_band_j_of_every_layer_on_core_j():
     layer_of = np.repeat([0, 1], [10, 4])
     core_of = stripes(np.arange(14), layer_of, 4)
