@@ -57,8 +57,18 @@ neurons of one population only, and layer sums always equal the totals.
 JSON schema (``report.to_json()``, ``report.json``): ``schema`` = "snnmap-report",
 ``version`` = 1, ``model`` {name, alpha, gain, source, snnmap_version}, ``target`` {name,
 description, origin}, ``totals`` (below), ``comparison`` (records: estimate, cnn_pj,
-snn_pj, cnn_over_snn, basis), ``sources`` {figure path: citation}, ``layers`` and ``cores``
-(records with the columns of :data:`LAYER_COLUMNS` and :data:`CORE_COLUMNS`).
+snn_pj, cnn_over_snn, basis), ``sources`` {figure path: citation}, ``layers``, ``cores`` and
+``waves`` (records with the columns of :data:`LAYER_COLUMNS`, :data:`CORE_COLUMNS` and
+:data:`WAVE_COLUMNS`).
+
+Waves (``report.waves``, :func:`wave_busy_cycles`): one row per wave of the simulator's step,
+wave 0 the input spikes and dense inputs, wave k the k-th population, as
+``snnmap.sim.engine`` runs them. A core's busy time in a wave is its SOPs, neuron updates,
+packets and MACs priced by ``timing``; the wave's ``critical_core`` is its busiest core in the
+most steps, ``busy_cycles`` the busiest core's cycles (whichever it is) summed over the steps,
+and ``step_share`` that over the run's latency cycles: under sequential waves the step is the
+sum of these plus the longest routes and the barrier, so the shares say which waves set the
+step. ``imbalance`` is the wave's busy_cycles over the mean busy cycles of the cores it busies.
 
 Totals (``report.totals``, JSON ``totals``), one line per key: ``key`` [unit]: meaning
 
@@ -80,6 +90,9 @@ Totals (``report.totals``, JSON ``totals``), one line per key: ``key`` [unit]: m
 - ``multicast_cost`` [spikes/step]: sum over source neurons of calibration rate * (destination cores - 1), the partition's connectivity
 - ``busiest_core`` [-]: the core with the most busy cycles over the run (the one that sets a pipelined step)
 - ``busiest_core_share`` [-]: its busy cycles over the mean core's
+- ``step_timing`` [-]: how a step's time is composed: "sequential waves" (synaptic delay 0: the sum of every wave's busiest core), "pipelined waves" (delay 1: the core with the most work over all waves), or the target's other ``timing.step_model``, timed as pipelined here
+- ``critical_core`` [-]: the core that sets the step: pipelined, the one with the most work over all waves in the most steps; sequential, the critical core of the wave with the largest step_share (the ``waves`` table has every wave's)
+- ``critical_core_share`` [-]: the busy cycles that set the step (pipelined: the busiest core's over all waves; sequential: that wave's busiest core's), summed over the steps, over the run's latency cycles
 - ``memory_weight_bits`` [bits]: synapse memory, synapses * (weight_bits + synapse_index_bits)
 - ``memory_state_bits`` [bits]: neuron state, neurons * (state_bits + threshold_bits + bias_bits), + state_bits for a CUBA current
 - ``memory_routing_bits`` [bits]: routing entries * routing_entry_bits
@@ -177,6 +190,8 @@ CORE_COLUMNS = [
     "input_axons", "axon_util", "routes", "fanout_util", "routing_util", "sops", "sops_nonzero",
     "updates_active", "updates_inactive", "packets", "hops_ew", "hops_ns", "dense_macs", "busy_cycles", "energy_pj",
 ]
+WAVE_COLUMNS = ["wave", "population", "cores_busy", "critical_core", "critical_steps", "busy_cycles", "busy_cycles_per_step",
+                "imbalance", "step_share"]
 _ENERGY_TERMS = {  # report column stem -> Energy field that prices it
     "sops": "synaptic_op_pj", "updates_active": "neuron_update_active_pj", "updates_inactive": "neuron_update_inactive_pj",
     "packets": "spike_packet_pj", "hops_ew": "hop_east_west_pj", "hops_ns": "hop_north_south_pj", "dense_macs": "synaptic_op_pj",
@@ -203,13 +218,14 @@ class CostReport:
     cores: pd.DataFrame
     comparison: pd.DataFrame
     sources: dict[str, str]
+    waves: pd.DataFrame = dataclasses.field(default_factory=lambda: pd.DataFrame(columns=WAVE_COLUMNS))
 
     def to_json(self) -> dict[str, Any]:
         """The report as JSON-ready plain values (NaN as None); see the module docstring for the schema."""
         return {
             "schema": FORMAT, "version": VERSION, "model": _native(self.model), "target": _native(self.target),
             "totals": _native(self.totals), "comparison": _records(self.comparison), "sources": dict(self.sources),
-            "layers": _records(self.layers), "cores": _records(self.cores),
+            "layers": _records(self.layers), "cores": _records(self.cores), "waves": _records(self.waves),
         }
 
     def to_markdown(self, max_cores: int = 32) -> str:
@@ -229,6 +245,7 @@ class CostReport:
             f" on **target** {self.target['name']}: {self.target['description']}. "
             f"{t['steps']} steps x {t['batch']} samples; {t['cores']} cores on {t['chips']} chip(s)"
             + (f" (lower bound {t['cores_lower_bound']}, set by {t['cores_bound_resource']}; partitioned for {t['objective']})" if t.get("objective") else "")
+            + (f"; {t['step_timing']}, critical core {t['critical_core']} ({_fmt(t['critical_core_share'])} of the step)" if t.get("step_timing") else "")
             + ".", "",
             "## Totals", "", _table(totals), "",
             "## SOPs against the CNN twin's MACs", "", _table(self.conventions()), "",
@@ -236,6 +253,8 @@ class CostReport:
             "## Layers", "", "SOPs and synapses into each population; packets and hops sent by it. All columns are in layers.csv.", "",
             _table(self.layers[_MD_LAYER_COLUMNS]), "",
             "## Cores", note, _table(cores[_MD_CORE_COLUMNS]), "",
+            "## Waves", "", "Wave 0 delivers the inputs, wave k runs the k-th population; busy_cycles: the wave's busiest core, "
+            "summed over the steps; step_share: that over the run's latency.", "", _table(self.waves), "",
             "## Sources", "", _table(sources), "",
         ])
 
@@ -386,7 +405,10 @@ def cost_report(program: Program, trace: Trace, *, target: Target | None = None,
         "hops_ns": per_core["hops_ns"], "dense_macs": per_core["macs"], "busy_cycles": per_core["cycles"], "energy_pj": energy_core,
     })[CORE_COLUMNS])
 
-    totals = _totals(program, trace, target, layers, per_core, frames, run_inputs)
+    latency = step_latency_cycles(program, trace, run_inputs)
+    busy = wave_busy_cycles(program, trace)
+    waves = wave_table(program, busy, latency)
+    totals = _totals(program, trace, target, layers, per_core, frames, latency, critical_core(program, busy, latency, waves))
     comparison = pd.DataFrame([
         {"estimate": "compute-only (Horowitz 45 nm)", "cnn_pj": totals["cnn_compute_pj"], "snn_pj": totals["snn_compute_pj"],
          "basis": "CNN: MACs x mac_pj; SNN: SOPs x ac_pj + dense MACs x mac_pj"},
@@ -404,7 +426,75 @@ def cost_report(program: Program, trace: Trace, *, target: Target | None = None,
     model = {"name": totals["model"], "alpha": totals["alpha"], "gain": totals["gain"],
              "source": program.metadata.get("frontend"), "snnmap_version": program.metadata.get("snnmap_version")}
     return CostReport(model, {"name": target.name, "description": target.description, "origin": target.origin},
-                      totals, layers, cores_table, comparison, sources)
+                      totals, layers, cores_table, comparison, sources, waves)
+
+
+def wave_busy_cycles(program: Program, trace: Trace) -> np.ndarray:
+    """Busy cycles ``[waves, T * B, cores]`` of every core in every wave, step and sample, as the
+    simulator charges them (SOPs and MACs x synaptic_op_ns, neuron updates x neuron_update_ns,
+    packets x spike_packet_ns), rebuilt from the trace's spikes and per-core counters and the
+    program's routes. Wave k >= 1: the (k-1)-th population's updates on its cores, the SOPs its
+    spikes cause on the receiving cores and the packets it sends; wave 0: what is left of each
+    core's counters (input SOPs, the host's packets, dense MACs). Summed over the waves it is
+    ``trace.counters["cycles"]``."""
+    from scipy import sparse
+
+    timing = program.target.timing
+    steps, batch = trace.latency_cycles.shape
+    frames, n, cores = steps * batch, program.neurons, program.cores
+    route_source = np.repeat(np.arange(program.sources), np.diff(program.route_indptr))
+    on = route_source < n
+    synapses_to = sparse.csr_matrix((program.route_synapses[on].astype(np.float64), (route_source[on], program.route_core[on])), shape=(n, cores))
+    packets_from = sparse.csr_matrix((np.diff(program.route_indptr)[:n].astype(np.float64), (np.arange(n), program.core_of)), shape=(n, cores))
+    sops, packets = (trace.counters[name].reshape(frames, cores).copy() for name in ("sops", "packets"))
+    ns = np.zeros((len(program.populations) + 1, frames, cores))
+    for wave, pop in enumerate(program.populations, start=1):
+        rows = slice(pop.offset, pop.offset + pop.size)
+        spikes = sparse.csr_matrix(trace.spikes[pop.name].reshape(frames, pop.size).astype(np.float64))
+        wave_sops = (spikes @ synapses_to[rows]).toarray()
+        wave_packets = (spikes.sign() @ packets_from[rows]).toarray()  # one packet per spiking source and destination core
+        sops -= wave_sops
+        packets -= wave_packets
+        updates = np.bincount(program.core_of[rows], minlength=cores)
+        ns[wave] = wave_sops * timing.synaptic_op_ns + wave_packets * timing.spike_packet_ns + updates * timing.neuron_update_ns
+    ns[0] = (sops + trace.counters["macs"].reshape(frames, cores)) * timing.synaptic_op_ns + packets * timing.spike_packet_ns
+    return timing.cycles(1.0) * ns
+
+
+def wave_table(program: Program, busy: np.ndarray, latency: np.ndarray) -> pd.DataFrame:
+    """One row per wave from ``busy`` (:func:`wave_busy_cycles`) and the steps' ``latency``
+    cycles: the columns of :data:`WAVE_COLUMNS` (module docstring, "Waves")."""
+    waves, frames, cores = busy.shape
+    peak = busy.max(axis=2)
+    wave_of = np.repeat(np.arange(waves), frames)
+    steps_led = np.bincount(wave_of * cores + busy.argmax(axis=2).ravel(), weights=(peak > 0).ravel(),
+                            minlength=waves * cores).reshape(waves, cores)
+    led = steps_led.max(axis=1) > 0
+    per_core = busy.sum(axis=1)
+    cores_busy = (per_core > 0).sum(axis=1)
+    busy_cycles = peak.sum(axis=1)
+    mean_busy = per_core.sum(axis=1) / np.maximum(cores_busy, 1)
+    run = latency.sum()
+    return _tidy(pd.DataFrame({
+        "wave": np.arange(waves), "population": [INPUT_ROW] + [p.name for p in program.populations], "cores_busy": cores_busy,
+        "critical_core": np.where(led, steps_led.argmax(axis=1), np.nan), "critical_steps": steps_led.max(axis=1) / frames,
+        "busy_cycles": busy_cycles, "busy_cycles_per_step": busy_cycles / frames,
+        "imbalance": busy_cycles / np.where(mean_busy > 0, mean_busy, np.nan),
+        "step_share": busy_cycles / run if run > 0 else np.nan,
+    })[WAVE_COLUMNS])
+
+
+def critical_core(program: Program, busy: np.ndarray, latency: np.ndarray, waves: pd.DataFrame) -> dict[str, Any]:
+    """``step_timing``, ``critical_core`` and ``critical_core_share`` (module docstring) under the
+    timing model in force, from ``busy`` (:func:`wave_busy_cycles`) and the steps' ``latency``."""
+    timing, run = program.target.timing, latency.sum()
+    if timing.step_model == "waves" and not program.target.neuron.synaptic_delay:
+        row = waves.loc[waves["step_share"].idxmax()]
+        return {"step_timing": "sequential waves", "critical_core": row["critical_core"], "critical_core_share": row["step_share"]}
+    work = busy.sum(axis=0)
+    core = int(np.bincount(work.argmax(axis=1), minlength=program.cores).argmax())
+    return {"step_timing": "pipelined waves" if timing.step_model == "waves" else timing.step_model, "critical_core": core,
+            "critical_core_share": float(work.max(axis=1).sum() / run) if run > 0 else None}
 
 
 def _used(cls: type, value: Any) -> list[dataclasses.Field]:
@@ -675,7 +765,7 @@ def _model_value(program: Program, key: str) -> Any:
 
 
 def _totals(program: Program, trace: Trace, target: Target, layers: pd.DataFrame, per_core: dict, frames: int,
-            inputs: Mapping[str, np.ndarray] | None) -> dict[str, Any]:
+            latency: np.ndarray, critical: dict[str, Any]) -> dict[str, Any]:
     e, neuron = target.energy, target.neuron
     steps, batch = trace.latency_cycles.shape
     t: dict[str, Any] = {
@@ -690,6 +780,7 @@ def _totals(program: Program, trace: Trace, target: Target, layers: pd.DataFrame
     busy = per_core["cycles"].astype(np.float64)
     t["busiest_core"] = int(np.argmax(busy))
     t["busiest_core_share"] = float(busy.max() / busy.mean()) if busy.mean() > 0 else None
+    t |= critical
     for key in ("synapses", "synapses_nonzero", "memory_weight_bits", "memory_state_bits", "memory_routing_bits", "memory_bits", "spikes"):
         t[key] = layers[key].sum()
     t["rate"] = t["spikes"] / (program.neurons * frames)
@@ -710,7 +801,6 @@ def _totals(program: Program, trace: Trace, target: Target, layers: pd.DataFrame
     t["sops_over_macs"] = t["sops"] / t["macs"] if t["macs"] else None
     t["sops_weights_over_macs"] = t["sops_weights"] / t["macs"] if t["macs"] else None
     clock_mhz = program.target.timing.clock_mhz
-    latency = step_latency_cycles(program, trace, inputs)
     t["run_time_us"] = latency.sum() / clock_mhz
     for stem, figure in _ENERGY_TERMS.items():
         t[f"energy_{stem}_pj"] = t[stem] * getattr(e, figure)

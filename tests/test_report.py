@@ -191,6 +191,71 @@ def test_latency_totals(run):
     assert t["latency_us"] == pytest.approx(t["latency_cycles"] / 1000.0)
 
 
+def _wave_work(program, spikes: dict, inputs: dict) -> np.ndarray:
+    """Busy cycles [waves, frames, cores] counted from the reference's spikes and the synapse table
+    (not the trace, nor the route table): SOPs on the core of each synapse's target, one packet per
+    spiking source and distinct target core on the sender (the host's on the receiver), every
+    neuron's update, the dense inputs' MACs."""
+    timing, cores = program.target.timing, program.cores
+    source = np.repeat(np.arange(program.sources), np.diff(program.synapse_indptr))
+    target_core = program.core_of[program.synapse_target]
+    senders = [(pop.offset, pop.size, spikes[pop.name]) for pop in program.populations]
+    senders.insert(0, (program.input_offsets["image"], 64, inputs["image"]))
+    frames = inputs["image"].shape[0] * inputs["image"].shape[1]
+    work = np.zeros((len(senders), frames, cores))
+    for wave, (offset, size, fired) in enumerate(senders):
+        fired = fired.reshape(frames, size).astype(np.float64)
+        mine = (source >= offset) & (source < offset + size)
+        synapses_to = np.zeros((size, cores))
+        np.add.at(synapses_to, (source[mine] - offset, target_core[mine]), 1)
+        reached = (synapses_to > 0).astype(np.float64)
+        if wave == 0:  # the host's packets are charged on the receiving core
+            packets = np.sign(fired) @ reached
+        else:
+            packets = np.zeros((frames, cores))
+            np.add.at(packets.T, program.core_of[offset:offset + size], (np.sign(fired) * reached.sum(axis=1)).T)
+            work[wave] += np.bincount(program.core_of[offset:offset + size], minlength=cores) * timing.neuron_update_ns
+        work[wave] += fired @ synapses_to * timing.synaptic_op_ns + packets * timing.spike_packet_ns
+    for d in program.dense:
+        rows = program.population(d.population).offset + np.arange(d.weight.shape[0])
+        work[0] += np.bincount(program.core_of[rows], minlength=cores) * d.weight.shape[1] * timing.synaptic_op_ns
+    return timing.cycles(1.0) * work
+
+
+def test_the_critical_core_of_every_wave_matches_an_independent_count(run):
+    compiled, inputs, trace, ref, report = run
+    program = compiled.program
+    work = _wave_work(program, ref.spikes, inputs)
+    np.testing.assert_allclose(work.sum(axis=0), trace.counters["cycles"].reshape(work.shape[1:]))  # the simulator's own total
+    np.testing.assert_allclose(cost.wave_busy_cycles(program, trace), work, atol=1e-6)
+    waves = report.waves
+    leader = work.argmax(axis=2)
+    assert list(waves["population"]) == [cost.INPUT_ROW] + [p.name for p in program.populations]
+    assert list(waves["critical_core"]) == [int(np.bincount(row).argmax()) for row in leader]
+    np.testing.assert_allclose(waves["busy_cycles"], work.max(axis=2).sum(axis=1))
+    step = trace.latency_cycles.sum()
+    np.testing.assert_allclose(waves["step_share"], work.max(axis=2).sum(axis=1) / step)
+    assert waves["busy_cycles"].sum() < step  # sequential waves: the busiest cores, the routes and the barrier make the step
+    np.testing.assert_array_equal(waves["cores_busy"], (work.sum(axis=1) > 0).sum(axis=1))
+    t = report.totals
+    worst = int(np.argmax(waves["step_share"]))
+    assert t["step_timing"] == "sequential waves" and (t["critical_core"], t["critical_core_share"]) == (
+        waves["critical_core"][worst], waves["step_share"][worst])
+    assert "## Waves" in report.to_markdown() and f"critical core {t['critical_core']}" in report.to_markdown()
+
+
+def test_a_pipelined_step_has_one_critical_core_the_busiest_over_all_waves(run):
+    compiled, inputs, trace, ref, report = run
+    delayed = dataclasses.replace(compiled.program.target, neuron=dataclasses.replace(compiled.program.target.neuron, synaptic_delay=1))
+    program = dataclasses.replace(compiled.program, target=delayed)
+    trace = simulate(program, inputs)
+    work = cost.wave_busy_cycles(program, trace).sum(axis=0)
+    t = cost_report(program, trace).totals
+    assert t["step_timing"] == "pipelined waves"
+    assert t["critical_core"] == int(np.bincount(trace.counters["cycles"].reshape(work.shape).argmax(axis=1)).argmax())
+    assert t["critical_core_share"] == pytest.approx(trace.counters["cycles"].max(axis=2).sum() / trace.latency_cycles.sum())
+
+
 def test_every_totals_key_is_documented_and_the_json_round_trips(run, tmp_path):
     *_, report = run
     schema = totals_schema()  # keys documented as present only when the target prices them may be absent
@@ -203,6 +268,7 @@ def test_every_totals_key_is_documented_and_the_json_round_trips(run, tmp_path):
     assert {"schema", "version", "model", "target", "totals", "layers", "cores", "comparison", "sources"} <= set(document)
     assert (document["schema"], document["version"]) == (FORMAT, VERSION) == ("snnmap-report", 1)
     assert set(document["layers"][0]) == set(cost.LAYER_COLUMNS) and set(document["cores"][0]) == set(cost.CORE_COLUMNS)
+    assert [set(row) for row in document["waves"]] == [set(cost.WAVE_COLUMNS)] * len(report.layers)  # populations + the inputs
     assert document["totals"]["alpha"] == pytest.approx(0.6)
     outdir = write_report(report, tmp_path / "report")
     assert load_report(outdir) == json.loads(json.dumps(document)) == document
