@@ -69,6 +69,29 @@ def interleaved_order(order: np.ndarray, bits: np.ndarray, layer_of: np.ndarray,
     return np.concatenate(parts)
 
 
+def pools_beside_sources(order: np.ndarray, source: np.ndarray, target: np.ndarray, is_pool: np.ndarray) -> np.ndarray:
+    """``order`` with every pool neuron and the neurons it ORs moved together, to where the
+    last of them was: its window's neurons in their order, then the pool neuron.
+
+    ``source``/``target`` are the synapses' source and target ids (``source`` >= N: a spike
+    input), ``is_pool[i]`` whether neuron i is a max pool. The fill then puts a conv band and
+    the pool band it feeds on one core where the budgets allow: a conv spike stays on its core."""
+    neurons = is_pool.size
+    position = np.empty(neurons, np.int64)
+    position[order] = np.arange(neurons)
+    feeds_pool = (source < neurons) & is_pool[target]
+    window, pool = source[feeds_pool], target[feeds_pool]
+    last = np.full(neurons, -1, np.int64)  # per pool neuron: the position of the last neuron it ORs
+    np.maximum.at(last, pool, position[window])
+    first = np.full(neurons, neurons, np.int64)  # per neuron feeding pools: the first of its pools' ``last``
+    np.minimum.at(first, window, last[pool])
+    key = 3 * position  # keys: plain neurons stay, a window sorts at its last neuron (3 L + 1), its pool just after (3 L + 2)
+    grouped, moved = first < neurons, last >= 0
+    key[grouped] = 3 * first[grouped] + 1
+    key[moved] = 3 * last[moved] + 2
+    return order[np.argsort(key[order], kind="stable")]
+
+
 def _run_ends(values: np.ndarray) -> np.ndarray:
     """For every position, the end (exclusive) of the run of equal values it lies in."""
     starts = np.flatnonzero(np.diff(values)) + 1

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from snnmap.compilers.objectives import OBJECTIVES, Objective, interleaved_order, lower_bound, stripes
+from snnmap.compilers.objectives import OBJECTIVES, Objective, interleaved_order, lower_bound, pools_beside_sources, stripes
 from snnmap.compilers.qgraph import QGraph
 from snnmap.compilers.synapses import NeuronIndex, Synapses
 from snnmap.compilers.whole_layers import map_whole_layers
@@ -127,18 +127,72 @@ def partition(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Ta
         raise PartitionError(f"target {target.name!r} stores convolution kernels shared but lets layers span cores; snnmap counts shared "
                              "kernels only for whole layers: set core.split_layers = false, or conv_weight_storage = \"expanded\"")
     order = partition_order(qgraph, index)
-    layer_of = np.repeat(np.arange(len(qgraph.populations)), [index.sizes[n] for n in qgraph.populations])
-    stored = np.bincount(synapses.target, minlength=index.neurons) + _dense_columns(qgraph, index)
-    bits = stored * (target.neuron.weight_bits + target.core.synapse_index_bits)
+    layer_of = _layer_of_neurons(qgraph, index)
+    bits = synapse_bits(qgraph, index, synapses, target)
     bound, resource = lower_bound(index.neurons, int(bits.sum()), target)
     if objective == "latency":
         part = _striped(qgraph, index, synapses, target, rates, order, layer_of, bound)
+    elif objective == "energy":
+        part = _fewest_packets(energy_candidates(qgraph, index, synapses, target, rates), index, rates)
     else:
         part = _fill_in_order(qgraph, index, synapses, target, rates, order, layer_of)
-        if objective == "cores" and part.cores > bound:
+        if part.cores > bound:
             packed = _fill_in_order(qgraph, index, synapses, target, rates, interleaved_order(order, bits, layer_of, target), layer_of)
             part = packed if packed.cores < part.cores else part
     return dataclasses.replace(part, objective=part.objective or objective, lower_bound=bound, bound_resource=resource)
+
+
+def energy_candidates(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Target, rates: np.ndarray) -> dict[str, Partition]:
+    """The fills the energy objective chooses from: ``"bands"`` (every layer in spatial-major
+    order) and, where the network has max pools, ``"pools beside sources"`` (each pool neuron
+    right after the conv neurons it ORs, so a conv band and its pool band share a core where
+    they fit)."""
+    order = partition_order(qgraph, index)
+    layer_of = _layer_of_neurons(qgraph, index)
+    candidates = {"bands": _fill_in_order(qgraph, index, synapses, target, rates, order, layer_of)}
+    is_pool = np.repeat([pop.kind == "pool" for pop in qgraph.populations.values()], [index.sizes[n] for n in qgraph.populations])
+    if is_pool.any():
+        source = np.repeat(np.arange(index.sources, dtype=np.int32), np.diff(synapses.indptr))
+        beside = pools_beside_sources(order, source, synapses.target, is_pool)
+        try:
+            candidates["pools beside sources"] = _fill_in_order(qgraph, index, synapses, target, rates, beside, layer_of)
+        except PartitionError:  # the bands fit; this layout does not
+            pass
+    return candidates
+
+
+def expected_packets(part: Partition, index: NeuronIndex, rates: np.ndarray) -> tuple[float, float]:
+    """(packets per step, of those to another core than the sender's) at the calibration
+    ``rates``: one packet per spike and destination core; every host packet is remote."""
+    route_source = np.repeat(np.arange(index.sources), np.diff(part.route_indptr))
+    sender = np.where(route_source < index.neurons, part.core_of[np.minimum(route_source, index.neurons - 1)], -1)
+    rate = rates[route_source]
+    return float(rate.sum()), float(rate[sender != part.route_core].sum())
+
+
+def _fewest_packets(candidates: dict[str, Partition], index: NeuronIndex, rates: np.ndarray) -> Partition:
+    """The bands, unless another candidate sends no more packets and fewer of them to other
+    cores: packets are known before placement, hops only after it, so no packet is traded for
+    a hop that placement might not save."""
+    best = candidates["bands"]
+    packets, remote = expected_packets(best, index, rates)
+    for part in candidates.values():
+        more, far = expected_packets(part, index, rates)
+        if more <= packets and far < remote:
+            best, packets, remote = part, more, far
+    return best
+
+
+def _layer_of_neurons(qgraph: QGraph, index: NeuronIndex) -> np.ndarray:
+    """Population number of every neuron (global id)."""
+    return np.repeat(np.arange(len(qgraph.populations)), [index.sizes[n] for n in qgraph.populations])
+
+
+def synapse_bits(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Target) -> np.ndarray:
+    """Synapse memory every neuron takes on its core, in bits: its stored synapses (spike-driven
+    and dense-input) x (weight_bits + synapse_index_bits)."""
+    stored = np.bincount(synapses.target, minlength=index.neurons) + _dense_columns(qgraph, index)
+    return stored * (target.neuron.weight_bits + target.core.synapse_index_bits)
 
 
 def _dense_columns(qgraph: QGraph, index: NeuronIndex) -> np.ndarray:
@@ -184,23 +238,35 @@ def _striped(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Tar
              layer_of: np.ndarray, bound: int) -> Partition:
     """Every layer striped over all cores of the fewest chips on which the stripes keep every
     budget; the energy fill, marked so, where no chip count does."""
-    core = target.core
     per_chip = target.chip.cores_per_chip
     for chips in range(math.ceil(bound / per_chip), target.chip.max_chips + 1):
-        core_of = stripes(order, layer_of, chips * per_chip)
-        used, core_of = np.unique(core_of, return_inverse=True)
-        core_of = core_of.astype(np.int32)
-        axons, stored = _usage(qgraph, index, synapses, core_of, used.size)
-        neurons = np.bincount(core_of, minlength=used.size)
-        bits = stored * (target.neuron.weight_bits + core.synapse_index_bits)
-        if neurons.max() > core.neurons_per_core or bits.max() > core.synapse_memory_bits or axons.max() > core.max_input_axons:
-            continue
+        _, core_of = np.unique(stripes(order, layer_of, chips * per_chip), return_inverse=True)
         try:
-            return _routes(index, synapses, target, rates, core_of, [core] * used.size, axons, stored)
-        except _TooManyRoutes:
+            return assigned(qgraph, index, synapses, target, rates, core_of.astype(np.int32))
+        except PartitionError:
             continue
     part = _fill_in_order(qgraph, index, synapses, target, rates, order, layer_of)
     return dataclasses.replace(part, objective="energy (stripes over every core break a budget)")
+
+
+def assigned(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Target, rates: np.ndarray, core_of: np.ndarray) -> Partition:
+    """The partition that puts neuron i on core ``core_of[i]`` (cores 0..max, e.g. an outside
+    partitioner's), with its routes; PartitionError names the first per-core budget it breaks."""
+    core = target.core
+    cores = int(core_of.max()) + 1
+    axons, stored = _usage(qgraph, index, synapses, core_of, cores)
+    use = {"neurons": (np.bincount(core_of, minlength=cores), core.neurons_per_core),
+           "synapse bits": (stored * (target.neuron.weight_bits + core.synapse_index_bits), core.synapse_memory_bits),
+           "input axons": (axons, core.max_input_axons)}
+    for name, (used, limit) in use.items():
+        if used.max() > limit:
+            raise PartitionError(f"core {int(used.argmax())} holds {int(used.max()):,} {name}, a {target.name} core allows {limit:,}; "
+                                 "assign fewer neurons to it")
+    try:
+        return _routes(index, synapses, target, rates, core_of, [core] * cores, axons, stored)
+    except _TooManyRoutes as over:
+        raise PartitionError(f"core {over.core} needs {over.routes:,} routing entries ({over.bits:,} bits), a {target.name} core allows "
+                             f"{core.max_fanout:,} entries and {core.routing_memory_bits:,} bits; spread the sources on it over more cores") from None
 
 
 def _usage(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, core_of: np.ndarray, cores: int) -> tuple[np.ndarray, np.ndarray]:

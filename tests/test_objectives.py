@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from conftest import assert_bit_exact
-from snnmap.compilers.objectives import interleaved_order, lower_bound, stripes
+from snnmap.compilers.objectives import interleaved_order, lower_bound, pools_beside_sources, stripes
+from snnmap.compilers.partition import energy_candidates, expected_packets
 from snnmap.compilers.pipeline import compile_graph
 from snnmap.compilers.quantize import QuantizationWarning
 from snnmap.frontends import load_graph
@@ -69,6 +70,31 @@ def test_the_report_states_the_bound_and_a_multicast_cost_an_independent_count_c
     destinations = np.bincount(pairs // program.cores, minlength=program.neurons)
     assert totals["multicast_cost"] == pytest.approx(float(np.sum(c.rates[: program.neurons] * np.maximum(destinations - 1, 0))))
     assert totals["objective"] == "energy"
+
+
+def test_energy_keeps_the_bands_where_pools_beside_their_convs_would_cost_packets(paper):
+    """Beside its conv band a pool's spikes mostly stay on their core, but the conv layer spreads over
+    more cores and so do the inputs' packets: with more packets the default keeps the bands."""
+    compiled, _ = paper
+    c = compiled["energy"]
+    candidates = energy_candidates(c.qgraph, c.index, c.synapses, TARGET, c.rates)
+    np.testing.assert_array_equal(c.partition.core_of, candidates["bands"].core_of)
+    beside = candidates["pools beside sources"]
+    source = np.repeat(np.arange(c.index.sources), np.diff(c.synapses.indptr))
+    pool = c.index.offsets["pool1"]
+    into_pool = (c.synapses.target >= pool) & (c.synapses.target < pool + c.index.sizes["pool1"]) & (source < c.index.neurons)
+    together = beside.core_of[source[into_pool]] == beside.core_of[c.synapses.target[into_pool]]
+    assert together.mean() > 0.95 > (candidates["bands"].core_of[source[into_pool]] == candidates["bands"].core_of[c.synapses.target[into_pool]]).mean()
+    (bands_packets, bands_remote), (packets, remote) = (expected_packets(p, c.index, c.rates) for p in (candidates["bands"], beside))
+    assert remote < 0.7 * bands_remote and packets > bands_packets
+
+
+def test_a_pool_window_gathers_where_its_last_neuron_was():
+    """Neurons 0-4 conv, 5-6 pool: pool 5 ORs 0 and 2, pool 6 ORs 1 and 3, 4 feeds no pool; the windows
+    gather where their last neuron was: 0 1 2 3 4 becomes 0 2 5 1 3 6 4."""
+    source, target = np.array([0, 2, 1, 3]), np.array([5, 5, 6, 6])
+    is_pool = np.array([False] * 5 + [True] * 2)
+    assert list(pools_beside_sources(np.arange(7), source, target, is_pool)) == [0, 2, 5, 1, 3, 6, 4]
 
 
 def test_interleaving_fills_every_core_with_neurons_and_memory():
