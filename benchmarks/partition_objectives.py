@@ -2,21 +2,22 @@
 
 For each network and each ``--objective`` (energy, cores, latency) compiles onto generic-core,
 simulates the bundled evaluation frames and prints cores against the lower bound, the
-multicast cost, packets and hops per frame, latency per step, energy per frame and its
-routing part (packets + hops), and whether the simulator agrees bit for bit with the integer
-reference. A fourth row per network is the energy objective's other candidate, every max-pool
-neuron beside the conv neurons it ORs (``energy_candidates``; the objective takes it only where
-it sends no more packets). The wide network is LidarConfig with 1.5x the conv channels
-(12, 24, 48) and FC1/FC2 (192, 48), its fixed-seed weights rescaled so every layer fires, like
-the demo model's.
+multicast cost, KaHyPar's km1 of the partition, packets and hops per frame, latency per step,
+energy per frame and its routing part (packets + hops), the wave whose busiest core takes the
+largest share of the step (the report's ``waves``), and whether the simulator agrees bit for
+bit with the integer reference. A fourth row per network is the energy objective's other
+candidate, every max-pool window gathered with its pool neuron (``energy_candidates``; the
+objective takes it only where it sends no more packets). The wide network is LidarConfig with
+1.5x the conv channels (12, 24, 48) and FC1/FC2 (192, 48), its fixed-seed weights rescaled so
+every layer fires, like the demo model's.
 
 With ``kahypar`` importable (GPL-3.0: installed by hand, never a dependency of snnmap) and
 ``--kahypar-config`` naming one of its km1 presets (config/km1_kKaHyPar_eco_sea20.ini in the
-KaHyPar repository), a last row per network is KaHyPar's km1 partition into the lower bound's
-cores, each balanced to a core's neurons: one net per neuron, its pins the neuron and its
-targets, weighted by its calibration rate. It prints KaHyPar's km1 and, where the partition
-keeps every per-core budget (KaHyPar balances neurons only), its simulated figures; else the
-budget it breaks.
+KaHyPar repository), a last row per network is KaHyPar's km1 partition of the same nets (one
+per neuron, its pins the neuron and its targets, weighted by its calibration rate), each
+block at most one core's neurons and synapse memory (:func:`kahypar_assignment`): its km1
+and, where it keeps the other budgets too (input axons, fan-out), its simulated figures; else
+the budget it breaks. KaHyPar takes one to a few minutes per network.
 
 Usage: python benchmarks/partition_objectives.py [--frames 40] [--kahypar-config PATH]
 """
@@ -32,7 +33,7 @@ import warnings
 import numpy as np
 
 HEADER = (f"{'network':<12} {'partition':<22} {'cores':>5} {'bound':>5} {'multicast':>9} {'km1':>6} {'packets':>8} {'hops':>8} {'us/step':>8} "
-          f"{'uJ/frame':>8} {'routing uJ':>10} {'compile s':>9}  bit-exact")
+          f"{'uJ/frame':>8} {'routing uJ':>10} {'compile s':>9} {'critical wave':<18} bit-exact")
 
 
 def networks():
@@ -124,13 +125,15 @@ def measure(name: str, label: str, compiled, program, frames, seconds: float, ex
 
     qgraph = compiled.qgraph
     trace = simulate(program, frames)
-    totals = cost_report(program, trace).totals
+    report = cost_report(program, trace)
+    totals, critical = report.totals, report.waves.loc[report.waves["step_share"].idxmax()]
     exact = compare(trace, run_reference(qgraph, frames), list(qgraph.populations), "reference").exact
     frame = totals["frames"]
     routing = totals["energy_packets_pj"] + totals["energy_hops_ew_pj"] + totals["energy_hops_ns_pj"]
     print(f"{name:<12} {label:<22} {totals['cores']:>5} {totals['cores_lower_bound']:>5} {totals['multicast_cost']:>9.0f} "
           f"{km1(program.core_of, compiled):>6.0f} {totals['packets'] / frame:>8.0f} {(totals['hops_ew'] + totals['hops_ns']) / frame:>8.0f} {totals['latency_us']:>8.1f} "
-          f"{totals['energy_pj'] / frame / 1e6:>8.3f} {routing / frame / 1e6:>10.4f} {seconds:>9.1f}  {'yes' if exact else 'NO'}{extra}", flush=True)
+          f"{totals['energy_pj'] / frame / 1e6:>8.3f} {routing / frame / 1e6:>10.4f} {seconds:>9.1f} "
+          f"{critical['population'] + f' {critical.step_share:.0%}':<18} {'yes' if exact else 'NO'}{extra}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> None:

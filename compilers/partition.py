@@ -144,13 +144,13 @@ def partition(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Ta
 
 def energy_candidates(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, target: Target, rates: np.ndarray) -> dict[str, Partition]:
     """The fills the energy objective chooses from: ``"bands"`` (every layer in spatial-major
-    order) and, where the network has max pools, ``"pools beside sources"`` (each pool neuron
-    right after the conv neurons it ORs, so a conv band and its pool band share a core where
-    they fit)."""
+    order) and, where the network has max pools and that fill fits, ``"pools beside sources"``
+    (every pool window, the conv neurons a pool neuron ORs, gathered with its pool neuron, so a
+    conv band and its pool band share a core where they fit)."""
     order = partition_order(qgraph, index)
     layer_of = _layer_of_neurons(qgraph, index)
     candidates = {"bands": _fill_in_order(qgraph, index, synapses, target, rates, order, layer_of)}
-    is_pool = np.repeat([pop.kind == "pool" for pop in qgraph.populations.values()], [index.sizes[n] for n in qgraph.populations])
+    is_pool = np.array([pop.kind == "pool" for pop in qgraph.populations.values()])[layer_of]
     if is_pool.any():
         source = np.repeat(np.arange(index.sources, dtype=np.int32), np.diff(synapses.indptr))
         beside = pools_beside_sources(order, source, synapses.target, is_pool)

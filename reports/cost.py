@@ -450,7 +450,7 @@ def wave_busy_cycles(program: Program, trace: Trace) -> np.ndarray:
     ns = np.zeros((len(program.populations) + 1, frames, cores))
     for wave, pop in enumerate(program.populations, start=1):
         rows = slice(pop.offset, pop.offset + pop.size)
-        spikes = sparse.csr_matrix(trace.spikes[pop.name].reshape(frames, pop.size).astype(np.float64))
+        spikes = sparse.csr_matrix(trace.spikes[pop.name].reshape(frames, pop.size)).astype(np.float64)
         wave_sops = (spikes @ synapses_to[rows]).toarray()
         wave_packets = (spikes.sign() @ packets_from[rows]).toarray()  # one packet per spiking source and destination core
         sops -= wave_sops
