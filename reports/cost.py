@@ -270,13 +270,14 @@ class CostReport:
                              for name, counts, sops, ratio in rows])
 
     def to_csv(self, path_or_dir: str | os.PathLike) -> list[Path]:
-        """Write layers.csv, cores.csv, totals.csv (key, value, unit, meaning) and comparison.csv
-        into the directory ``path_or_dir`` atomically; return their paths."""
+        """Write layers.csv, cores.csv, totals.csv (key, value, unit, meaning), comparison.csv and
+        waves.csv into the directory ``path_or_dir`` atomically; return their paths."""
         outdir = Path(path_or_dir)
         schema = totals_schema()
         totals = pd.DataFrame([{"key": k, "value": v, "unit": schema[k][0], "meaning": schema[k][1]} for k, v in self.totals.items()])
         paths = []
-        for name, frame in (("layers", self.layers), ("cores", self.cores), ("totals", totals), ("comparison", self.comparison)):
+        for name, frame in (("layers", self.layers), ("cores", self.cores), ("totals", totals), ("comparison", self.comparison),
+                            ("waves", self.waves)):
             path = outdir / f"{name}.csv"
             atomic_write(path, lambda handle, frame=frame: frame.to_csv(handle, index=False), "w")
             paths.append(path)

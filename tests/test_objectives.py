@@ -50,6 +50,27 @@ def test_cores_reach_the_lower_bound_and_stay_bit_exact(paper):
     assert_bit_exact(cores.program, cores.qgraph, {k: v[:8] for k, v in evaluation.items()})
 
 
+def test_the_wide_network_reaches_its_bound_within_the_fan_out_budget():
+    """The paper's network 1.5x wide (88,786 neurons, bound 87): fc1 on four cores, not five, so a
+    core of pool3 neurons needs 4 x 1,024 routing entries, within generic-core's 4,096."""
+    import torch
+
+    from snnmap.demo import load_frames
+    from snnmap.frontends import from_torch
+    from snnmap.models import LidarConfig, build_model, scale_to_spike
+
+    calibration, evaluation = load_frames()
+    wide = build_model("lidar-snn", LidarConfig(channels=(12, 24, 48), fc1=192, fc2=48), alpha=0.6, gain="1-alpha", seed=0)
+    scale_to_spike(wide, torch.from_numpy(calibration["lidar"]), torch.from_numpy(calibration["kinematics"]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QuantizationWarning)
+        compiled = compile_graph(from_torch(wide), TARGET, calibration, objective="cores")
+    part = compiled.partition
+    assert part.cores == part.lower_bound == math.ceil(compiled.index.neurons / TARGET.core.neurons_per_core) == 87
+    assert part.core_routes.max() <= TARGET.core.max_fanout and np.unique(part.core_of[compiled.index.offsets["fc1_lif"]:][:192]).size == 4
+    assert_bit_exact(compiled.program, compiled.qgraph, {k: v[:4] for k, v in evaluation.items()})
+
+
 def test_latency_striping_shortens_the_step_by_a_third_and_stays_bit_exact(paper):
     compiled, evaluation = paper
     before, after = _report(compiled["energy"], evaluation), _report(compiled["latency"], evaluation)

@@ -273,10 +273,11 @@ def test_every_totals_key_is_documented_and_the_json_round_trips(run, tmp_path):
     outdir = write_report(report, tmp_path / "report")
     assert load_report(outdir) == json.loads(json.dumps(document)) == document
     assert load_report(outdir / "report.json") == document
-    for name in ("report.json", "report.md", "layers.csv", "cores.csv", "totals.csv", "comparison.csv"):
+    for name in ("report.json", "report.md", "layers.csv", "cores.csv", "totals.csv", "comparison.csv", "waves.csv"):
         assert (outdir / name).is_file(), name
     assert len(pd.read_csv(outdir / "layers.csv")) == len(report.layers)
     assert len(pd.read_csv(outdir / "cores.csv")) == len(report.cores)
+    assert list(pd.read_csv(outdir / "waves.csv")["critical_core"]) == list(report.waves["critical_core"])
     totals = pd.read_csv(outdir / "totals.csv")
     assert list(totals.columns) == ["key", "value", "unit", "meaning"] and list(totals["key"]) == list(report.totals)
 
