@@ -126,7 +126,7 @@ def measure(name: str, label: str, compiled, program, frames, seconds: float, ex
     qgraph = compiled.qgraph
     trace = simulate(program, frames)
     report = cost_report(program, trace)
-    totals, critical = report.totals, report.waves.loc[report.waves["step_share"].idxmax()]
+    totals, critical = report.totals, report.waves.loc[report.waves["busy_cycles"].idxmax()]
     exact = compare(trace, run_reference(qgraph, frames), list(qgraph.populations), "reference").exact
     frame = totals["frames"]
     routing = totals["energy_packets_pj"] + totals["energy_hops_ew_pj"] + totals["energy_hops_ns_pj"]

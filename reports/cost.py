@@ -490,7 +490,7 @@ def critical_core(program: Program, busy: np.ndarray, latency: np.ndarray, waves
     timing model in force, from ``busy`` (:func:`wave_busy_cycles`) and the steps' ``latency``."""
     timing, run = program.target.timing, latency.sum()
     if timing.step_model == "waves" and not program.target.neuron.synaptic_delay:
-        row = waves.loc[waves["step_share"].idxmax()]
+        row = waves.loc[waves["busy_cycles"].idxmax()]  # the largest step_share, also where the target has no timing
         return {"step_timing": "sequential waves", "critical_core": row["critical_core"], "critical_core_share": row["step_share"]}
     work = busy.sum(axis=0)
     core = int(np.bincount(work.argmax(axis=1), minlength=program.cores).argmax())
