@@ -2,11 +2,14 @@
 
 - ``energy`` (the default): layer by layer in spatial-major order, each core the longest run
   that fits. Neighbouring neurons share their sources, so spikes reach few cores: the fewest
-  packets and hops, at the price of memory-bound layers packed onto few, busy cores.
+  packets and hops, at the price of memory-bound layers packed onto few, busy cores. The same
+  fill with every max-pool window gathered with its pool neuron (:func:`pools_beside_sources`)
+  keeps conv spikes on their core; it is taken where it sends no more packets and fewer to
+  other cores.
 - ``cores``: the same fill on an order that interleaves the neurons of memory-bound layers
   (whose full core of neurons would overflow the synapse memory) with light ones, so that
-  each core is full on neurons and memory at once; it reaches the lower bound where the
-  budgets allow it.
+  each core is full on neurons and memory at once, each memory-bound layer on cores of its
+  own; it reaches the lower bound where the budgets allow it.
 - ``latency``: every layer striped over all cores of the chips the network needs: core j
   holds the j-th band of every layer, so each layer's work, which sets a wave's time (and,
   pipelined, each core's share of the step), is spread as thin as the cores allow.
