@@ -17,7 +17,8 @@ KaHyPar repository), a last row per network is KaHyPar's km1 partition of the sa
 per neuron, its pins the neuron and its targets, weighted by its calibration rate), each
 block at most one core's neurons and synapse memory (:func:`kahypar_assignment`): its km1
 and, where it keeps the other budgets too (input axons, fan-out), its simulated figures; else
-the budget it breaks. KaHyPar takes one to a few minutes per network.
+the budget it breaks. KaHyPar is slow here: 14 minutes on the paper's network on a busy 2-core
+machine, more than 40 on the wide one; leave ``--kahypar-config`` out to skip it.
 
 Usage: python benchmarks/partition_objectives.py [--frames 40] [--kahypar-config PATH]
 """
