@@ -382,17 +382,22 @@ def _whole_layer_partition(qgraph: QGraph, index: NeuronIndex, synapses: Synapse
 
 def _routes(index, synapses, target, rates, core_of, budgets, core_axons, core_synapses) -> Partition:
     cores = len(budgets)
-    # synapses are sorted by source, so sorting the keys (source, destination core) only reorders within rows
-    key = np.repeat(np.arange(index.sources, dtype=np.int64) * cores, np.diff(synapses.indptr))
-    key += core_of[synapses.target]
-    order = np.argsort(key, kind="stable")
-    key = key[order]
-    starts = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]])) if key.size else np.zeros(0, np.int64)
-    unique = key[starts]
-    del key
-    counts = np.diff(np.append(starts, order.size)).astype(np.int32)
-    nonzero = np.add.reduceat((synapses.weight[order] != 0).astype(np.int32), starts) if starts.size else np.zeros(0, np.int32)
-    del order
+    unique, counts, nonzero = [], [], []
+    for lo, hi in _chunks(synapses.indptr):  # synapses are sorted by source: each chunk of rows is grouped on its own
+        span = slice(synapses.indptr[lo], synapses.indptr[hi])
+        # key = (source * cores + destination core) * 2 + (weight == 0): sorting groups the routes, the low bit counts zeros
+        key = np.repeat(np.arange(lo, hi, dtype=np.int64) * (2 * cores), np.diff(synapses.indptr[lo:hi + 1]))
+        key += core_of[synapses.target[span]].astype(np.int64) << 1
+        key |= synapses.weight[span] == 0
+        key.sort()
+        pair = key >> 1
+        starts = np.flatnonzero(np.concatenate([[True], pair[1:] != pair[:-1]])) if key.size else np.zeros(0, np.int64)
+        unique.append(pair[starts])
+        counts.append(np.diff(np.append(starts, key.size)).astype(np.int32))
+        nonzero.append(np.add.reduceat(1 - (key & 1), starts).astype(np.int32) if starts.size else np.zeros(0, np.int32))
+    unique = np.concatenate(unique) if unique else np.zeros(0, np.int64)
+    counts = np.concatenate(counts) if counts else np.zeros(0, np.int32)
+    nonzero = np.concatenate(nonzero) if nonzero else np.zeros(0, np.int32)
     route_source, route_core = unique // cores, (unique % cores).astype(np.int32)
     route_indptr = np.concatenate([[0], np.cumsum(np.bincount(route_source, minlength=index.sources))])
     on_core = route_source < index.neurons
@@ -404,7 +409,7 @@ def _routes(index, synapses, target, rates, core_of, budgets, core_axons, core_s
         raise _TooManyRoutes(worst, int(core_routes[worst]), int(routing_bits[worst]))
     destinations = np.diff(route_indptr)[: index.neurons]
     cost = float(np.sum(rates[: index.neurons] * np.maximum(destinations - 1, 0)))
-    return Partition(core_of, cores, route_indptr, route_core, counts, nonzero.astype(np.int32), np.bincount(core_of, minlength=cores),
+    return Partition(core_of, cores, route_indptr, route_core, counts, nonzero, np.bincount(core_of, minlength=cores),
                      core_synapses, core_axons, core_routes, cost)
 
 
