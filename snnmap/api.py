@@ -196,11 +196,12 @@ def report_from_json(document_or_path: Mapping[str, Any] | str | os.PathLike[str
     """A :class:`~snnmap.reports.cost.CostReport` from ``report.json`` (a folder, the file, or its parsed document)."""
     import pandas as pd
 
-    from snnmap.reports.cost import CostReport, load_report
+    from snnmap.reports.cost import WAVE_COLUMNS, CostReport, load_report
 
     document = document_or_path if isinstance(document_or_path, Mapping) else load_report(document_or_path)
+    waves = pd.DataFrame(document.get("waves") or [], columns=WAVE_COLUMNS)  # reports written before the waves table have none
     return CostReport(dict(document["model"]), dict(document["target"]), dict(document["totals"]), pd.DataFrame(document["layers"]),
-                      pd.DataFrame(document["cores"]), pd.DataFrame(document["comparison"]), dict(document["sources"]))
+                      pd.DataFrame(document["cores"]), pd.DataFrame(document["comparison"]), dict(document["sources"]), waves)
 
 
 def assert_bit_exact(compiled_or_dir: CompiledModel | str | os.PathLike[str], inputs: Inputs = None, **options: Any) -> Verdict:
@@ -258,7 +259,7 @@ def _cell(value: Any) -> str:
 
 
 def _totals(report_like: ReportLike) -> dict[str, Any]:
-    from snnmap.reports.cost import CostReport, load_report
+    from snnmap.reports.cost import WAVE_COLUMNS, CostReport, load_report
 
     if isinstance(report_like, CompiledModel):
         return dict(report_like.report.totals)

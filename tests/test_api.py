@@ -34,6 +34,7 @@ def test_compile_verify_and_diff_a_report_with_the_public_api_only(compiled, tmp
     shutil.copy(compiled.outdir / "report.json", stored)
     report = snnmap.report(compiled.outdir)
     assert isinstance(report, snnmap.CostReport) and report.totals == json.loads(stored.read_text())["totals"]
+    assert not report.waves.empty and report.waves.to_dict("records") == json.loads(stored.read_text())["waves"]
     diff = snnmap.assert_report_matches(compiled, stored)
     assert diff.ok and set(diff.table["status"]) == {"same"} and diff.text().startswith("report totals:")
 
