@@ -176,11 +176,14 @@ def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarr
         run("check fit", check_fit, spiking, target)
     float_run = run_float(spiking, calibration, target.neuron)
     qgraph = run("quantize", quantize, spiking, target, calibration, float_run, check=_check_qgraph)
-    integer_run = run_reference(qgraph, calibration)
-    summary = quantization_summary(spiking, qgraph, calibration, float_run, integer_run)
     index = NeuronIndex.of(qgraph)
-    synapses = run("expand synapses", build_synapses, qgraph, index)
-    rates = source_rates(index, qgraph, integer_run, calibration)
+
+    def integer_side(q: QGraph) -> tuple[IntegerRun, Synapses, np.ndarray]:
+        """The reference run on the calibration frames, the expanded synapses and the source rates of ``q``."""
+        ran = run_reference(q, calibration)
+        return ran, run("expand synapses", build_synapses, q, index), source_rates(index, q, ran, calibration)
+
+    integer_run, synapses, rates = integer_side(qgraph)
     part = run("partition", partition, qgraph, index, synapses, target, rates, objective, check=lambda p: _check_partition(p, target))
     run("check event order", check_event_order, qgraph, part, index)
     if target.neuron.weight_exponent == "memory":  # each weight memory holds one exponent: the largest its projections need
@@ -188,10 +191,8 @@ def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarr
         shifts = run("share weight exponents", shared_shifts, qgraph, part.core_of, index.offsets, target.core_budget(slots))
         if any(shifts[p.name] != p.shift for p in qgraph.projections if p.name in shifts):
             qgraph = run("quantize", quantize, spiking, target, calibration, float_run, shifts, check=_check_qgraph)
-            integer_run = run_reference(qgraph, calibration)
-            summary = quantization_summary(spiking, qgraph, calibration, float_run, integer_run)
-            synapses = run("expand synapses", build_synapses, qgraph, index)
-            rates = source_rates(index, qgraph, integer_run, calibration)
+            integer_run, synapses, rates = integer_side(qgraph)
+    summary = quantization_summary(spiking, qgraph, calibration, float_run, integer_run)  # of the final qgraph: its warnings once
     hop_costs = (target.energy.hop_east_west_pj, target.energy.hop_north_south_pj)
     placement = run("place", place, core_traffic(part, index, rates), target.chip, seed=seed, hop_costs=hop_costs, slots=part.core_slot)
     layers = {name: sorted({p.layer for p in spiking.into(name)}) for name in spiking.populations}

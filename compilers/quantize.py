@@ -175,9 +175,9 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
     alphas = pop.current_alphas
     base = _per_channel(pop.gain, shape)
     gain = base * _current_gain(spec, alphas[0])  # the units of current 0, which the bias joins
-    units = {p.name: base * _current_gain(spec, alphas[p.current]) for p in projections}  # per projection, its current's
+    units = [base * _current_gain(spec, alphas[p.current]) for p in projections]  # per projection, its current's
     threshold = _per_channel(pop.v_threshold, shape)
-    drive = np.max([units[p.name] * _weight_extent(p, channels) for p in projections], axis=0)
+    drive = np.max([unit * _weight_extent(p, channels) for p, unit in zip(projections, units)], axis=0)
     bias = gain * _per_channel(pop.bias, shape) * _membrane_bias_gain(spec, pop)
     readout = pop.kind == "readout"  # never fires: its threshold (+inf) bounds nothing, its peak bounds the scale
     peak = peak * max(_current_gain(spec, a) for a in alphas)  # an add-then-leak register holds I / alpha_syn before its leak
@@ -202,13 +202,13 @@ def _quantize_population(pop: Population, projections: list[Projection], spec: N
         exponent = int(np.clip(ideal.min(), spec.input_shift, largest))
         scale = np.where(live, np.minimum(spec.weight_max * 2.0**exponent / np.where(live, drive, 1), room), room)
     quantized = []
-    for p in projections:
+    for p, unit in zip(projections, units):
         source = ports.get(p.src)
         below = spec.input_shift + (source.scale_exponent if source is not None and source.encoding == "dense" else 0)  # own - shift
-        own = exponent if spec.weight_exponent == "population" else _own_exponent(p, exponent, scale * units[p.name], channels, spec)
+        own = exponent if spec.weight_exponent == "population" else _own_exponent(p, exponent, scale * unit, channels, spec)
         if p.name in floors:  # the exponent its weight memory shares
             own = max(own, floors[p.name] + below)
-        factor = scale * units[p.name] / 2.0**own
+        factor = scale * unit / 2.0**own
         if p.op == "sumpool":
             weight = np.rint(float(p.weight) * factor)
             if np.unique(weight).size != 1:

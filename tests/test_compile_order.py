@@ -12,7 +12,8 @@ from snnmap.compilers import partition
 from snnmap.compilers.partition import _fan_in, partition_order
 from snnmap.compilers.pipeline import input_encodings
 from snnmap.compilers.quantize import quantize, retime
-from snnmap.compilers.synapses import NeuronIndex, Synapses, build_synapses, expand
+from snnmap.compilers.synapses import NeuronIndex, Synapses, build_synapses
+from synapse_expansion import expand
 from snnmap.hw_models import load_target
 from snnmap.ir import nodes as ir
 from snnmap.ir.graph import Edge, Graph

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from snnmap.compilers.fold import FoldError, Window, compose, fold
 from snnmap.compilers.lower import lower
 from snnmap.compilers.pipeline import compile_graph
-from snnmap.compilers.synapses import expand
+from synapse_expansion import expand
 from snnmap.frontends import from_torch
 from snnmap.hw_models import load_target
 from snnmap.interpreter import _Evaluator, run_graph
