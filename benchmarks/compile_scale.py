@@ -9,7 +9,8 @@ size x size spike image; at 160 it has 1,228,800 neurons and 121.8 M synapses an
 about 1,300 cores, so it compiles for generic-core (up to 16 chips). Every step of the
 pipeline is timed (the passes and, between them, the float and integer reference runs);
 a step's growth exponent is the least-squares slope of log time against log synapses over
-the sizes.
+the sizes. Placement works on the core-to-core traffic, so its time is also given against
+that matrix's non-zeros.
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ def _timed(steps: dict, name: str, function):
 
 def run_case(case: str, size: int) -> dict:
     from snnmap.compilers import pipeline
+    from snnmap.compilers.partition import core_traffic
     from snnmap.hw_models import load_target
 
     if case == "paper":
@@ -84,7 +86,8 @@ def run_case(case: str, size: int) -> dict:
         setattr(pipeline, name, _timed(steps, name, getattr(pipeline, name)))
     compiled = _timed(steps, "total", pipeline.compile_graph)(graph, load_target("generic-core"), calibration)
     return {"case": case, "size": size, "neurons": compiled.program.neurons, "synapses": compiled.synapses.count,
-            "cores": compiled.program.cores, "chips": compiled.placement.n_chips, "seconds": steps["total"], "peak_gib": _peak_gib(), "steps": steps}
+            "cores": compiled.program.cores, "chips": compiled.placement.n_chips, "seconds": steps["total"], "peak_gib": _peak_gib(), "steps": steps,
+            "traffic_nonzeros": core_traffic(compiled.partition, compiled.index, compiled.rates).nnz}
 
 
 def _child(case: str, size: int) -> dict:
@@ -129,6 +132,14 @@ def main() -> None:
         for r in runs:
             print(_summary(r))
         print(growth(runs))
+        if len(runs) > 1:
+            nonzeros = [r["traffic_nonzeros"] for r in runs]
+            place = [r["steps"]["place"] for r in runs]
+            slope = lambda x, y: np.polyfit(np.log(x), np.log(y), 1)[0]  # noqa: E731
+            per_nonzero = ", ".join(f"{1e6 * p / z:.0f}" for p, z in zip(place, nonzeros))
+            print(f"core-to-core traffic non-zeros {', '.join(f'{z:,}' for z in nonzeros)} "
+                  f"(synapses^{slope([r['synapses'] for r in runs], nonzeros):.2f}); place grows as "
+                  f"non-zeros^{slope(nonzeros, place):.2f}: {per_nonzero} us per non-zero")
         print("goals: the largest in < 30 s and < 3 GB (2.79 GiB) peak; every step's exponent <= 1.1")
 
 

@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 
 from snnmap.compilers.objectives import OBJECTIVES, Objective, interleaved_order, lower_bound, pools_beside_sources, stripes
 from snnmap.compilers.qgraph import QGraph
@@ -413,11 +414,10 @@ def _routes(index, synapses, target, rates, core_of, budgets, core_axons, core_s
                      core_synapses, core_axons, core_routes, cost)
 
 
-def core_traffic(partition: Partition, index: NeuronIndex, rates: np.ndarray) -> np.ndarray:
-    """Expected packets per step from core i to core j (one packet per source and destination core)."""
+def core_traffic(partition: Partition, index: NeuronIndex, rates: np.ndarray) -> sparse.csr_array:
+    """Expected packets per step from core i to core j (one packet per source and destination core), sparse."""
     route_source = np.repeat(np.arange(index.sources), np.diff(partition.route_indptr))
     on_core = route_source < index.neurons
     src_core = partition.core_of[route_source[on_core]]
-    flat = src_core.astype(np.int64) * partition.cores + partition.route_core[on_core]
-    traffic = np.bincount(flat, weights=rates[route_source[on_core]], minlength=partition.cores**2)
-    return traffic.reshape(partition.cores, partition.cores)
+    shape = (partition.cores, partition.cores)
+    return sparse.csr_array((rates[route_source[on_core]].astype(np.float64), (src_core, partition.route_core[on_core])), shape=shape)

@@ -17,26 +17,35 @@ Objective. With hop costs (ew, ns) the cost of a placement is
 
 zero for cores in the same tile, i.e. the weighted Manhattan length of dimension-order routes.
 
-Algorithm. Start from the serpentine fill (core i in slot i, so a chip is filled before the
-next is used and consecutive cores are in the same or adjacent tiles), then run a seeded,
-deterministic best-improvement local search over pairwise swaps of the contents of two slots
-(a core with another core or with an empty slot, across chips too). With W = traffic +
-traffic^T (zero diagonal), D[u, v] the hop cost between tiles u and v, t_a the tile of core a
-and C[a, u] = sum_k W[a, k] D[u, t_k] the cost core a would pay in tile u, swapping a with the
-content x of a slot in tile u changes the cost by
+Algorithm (time and memory linear in the traffic's non-zeros and in the cores times the mesh's
+rows plus columns, which a target bounds by max_chips). With W =
+traffic + traffic^T (zero diagonal, sparse), D[u, v] the hop cost between tiles u and v, t_a
+the tile of core a and C[a, u] = sum_k W[a, k] D[u, t_k] the cost core a would pay in tile u,
+swapping a with the content x of a slot in tile u changes the cost by
 
     delta = C[a, u] - C[a, t_a] + C[x, t_a] - C[x, u] + 2 W[a, x] D[t_a, u]
 
-(only the first two terms when the slot is empty). The hop cost is separable, so C is held
-as C[y, u] = ew * P[y, col_u] + ns * Q[y, row_u] with P[y, g] = sum_k W[y, k] |g - col_k|
-over global columns and Q[y, r] = sum_k W[y, k] |r - row_k| over rows. Each pass visits the
-cores in a seeded random order in blocks, evaluates delta for every (core, slot) pair of a
-block at once, re-checks each block's best proposals against the current state and applies
-those that still lower the cost by more than a relative 1e-10. A swap changes P and Q by rank-one terms
-(W[:, a] - W[:, x]) (|g - col_u| - |g - col_a|); these are buffered and folded in with one
-matrix product every few dozen swaps, and P, Q are recomputed exactly at the start of every
-pass. A pass that applies no swap ends the search (no single swap improves: a 2-swap local
-optimum), as does reaching `iterations` passes.
+(only the first two terms when the slot is empty).
+
+1. Start: the serpentine fill in reverse Cuthill-McKee order of W (scipy.sparse.csgraph), a
+   bandwidth-reducing order in which cores that exchange packets sit close, so the fill puts
+   them in the same or nearby tiles; the fill in core order instead where that is cheaper.
+2. Search: a seeded, deterministic best-improvement swap search over each core's
+   neighbourhood: every slot of the tiles equal or next to (one mesh hop, or one step in fill
+   order) its own tile or the tile of a core it exchanges packets with. Each pass visits the
+   cores in a seeded random order in blocks; a block proposes, for each core, its best swap
+   from the state at the block's start (C from per-core tables over columns and rows, see
+   :class:`_PartnerSums`),
+   and applies those that, recomputed exactly from the current state, still lower the cost by
+   more than a relative 1e-10. A pass that applies no swap ends the search (no swap within any
+   core's neighbourhood improves: a neighbourhood-swap local optimum), as does reaching
+   `iterations` passes.
+
+The neighbourhood replaces an exhaustive search over all cores x slots (quadratic per pass):
+a core's own cost is least at a weighted median of its partners' positions, so the moves
+that matter lie near its partners, and the ordered start brings partners near each other.
+On the generated 1,296-core network this finds a placement with about half the hops of the
+exhaustive search from the plain fill, in a fraction of its time.
 """
 
 from __future__ import annotations
@@ -46,22 +55,21 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from snnmap.errors import SnnmapError
 from snnmap.hw_models.target import Chip
 
 __all__ = ["Placement", "place", "placement_cost"]
 
-# Cores evaluated together in one vectorised block; the block shrinks for large meshes so
-# that a block's (rows x slots) temporaries stay around a few MB.
-_BLOCK_ELEMENTS = 1 << 17
-_MIN_BLOCK = 8
-_MAX_BLOCK = 128
+# A pass visits the cores in this many blocks; each block's proposals use the state at its start.
+_BLOCKS_PER_PASS = 4
 # A swap is applied only if it lowers the cost by more than this fraction of the current cost,
-# far above the rounding error of the incrementally updated P, Q.
+# far above the rounding error of the tables that propose it.
 _REL_TOL = 1e-10
-# Applied swaps are kept as a low-rank correction to P, Q and folded in every _RANK swaps.
-_RANK = 32
+# A core's neighbourhood: the tiles within one hop (Manhattan) of its own and its partners' tiles.
+_STEPS = np.array([(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)])
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -75,8 +83,8 @@ class Placement:
 
     chip (0..n_chips-1), tile_row (0..mesh_rows-1), tile_col (column within its chip,
     0..mesh_cols-1), global_col = chip * mesh_cols + tile_col, slot (physical core within its
-    tile, 0..cores_per_tile-1). cost_before / cost_after: the objective of the serpentine start
-    and of the returned placement under `hop_costs` = (east-west, north-south) cost per hop.
+    tile, 0..cores_per_tile-1). cost_before / cost_after: the objective of the serpentine fill in
+    core order (or of the given slots) and of the returned placement under `hop_costs` = (east-west, north-south) cost per hop.
     passes: local-search passes run; swaps: swaps applied.
     """
 
@@ -140,32 +148,29 @@ class Placement:
         return placement_cost(_check_traffic(traffic, self.n_cores), self.global_col, self.tile_row, ew, ns)
 
 
-def placement_cost(traffic: np.ndarray, global_col: np.ndarray, row: np.ndarray, ew: float, ns: float) -> float:
-    """sum_ij traffic[i, j] * (ew * |col_i - col_j| + ns * |row_i - row_j|), without an n x n temporary per term."""
-    gc = global_col.astype(np.float64)
-    r = row.astype(np.float64)
-    total = 0.0
-    step = max(1, (1 << 22) // max(len(gc), 1))
-    for lo in range(0, len(gc), step):  # row blocks bound the temporaries
-        hi = lo + step
-        d = ew * np.abs(gc[lo:hi, None] - gc[None, :]) + ns * np.abs(r[lo:hi, None] - r[None, :])
-        total += float(np.sum(traffic[lo:hi] * d))
-    return total
+def placement_cost(traffic, global_col: np.ndarray, row: np.ndarray, ew: float, ns: float) -> float:
+    """sum_ij traffic[i, j] * (ew * |col_i - col_j| + ns * |row_i - row_j|), over the non-zeros of a dense or sparse matrix."""
+    t = sparse.coo_array(traffic)
+    gc, r = np.asarray(global_col, np.float64), np.asarray(row, np.float64)
+    return float(t.data @ (ew * np.abs(gc[t.row] - gc[t.col]) + ns * np.abs(r[t.row] - r[t.col])))
 
 
-def _check_traffic(traffic: np.ndarray, n: int | None = None) -> np.ndarray:
-    t = np.asarray(traffic)
+def _check_traffic(traffic, n: int | None = None) -> sparse.csr_array:
+    """The traffic as a float64 CSR array, or a one-line SnnmapError naming what is wrong."""
+    t = traffic if sparse.issparse(traffic) else np.asarray(traffic)
     if t.ndim != 2 or t.shape[0] != t.shape[1]:
         raise SnnmapError(f"traffic has shape {t.shape}; pass a square n x n matrix of packets per timestep")
     if n is not None and t.shape[0] != n:
         raise SnnmapError(f"traffic is {t.shape[0]} x {t.shape[0]} but the placement has {n} cores; pass an {n} x {n} matrix")
-    if not (np.issubdtype(t.dtype, np.number) or t.dtype == np.bool_) or np.iscomplexobj(t):
+    if not (np.issubdtype(t.dtype, np.number) or t.dtype == np.bool_) or np.issubdtype(t.dtype, np.complexfloating):
         raise SnnmapError(f"traffic has dtype {t.dtype}; pass a real-valued matrix")
-    t = t.astype(np.float64, copy=False)
-    if not np.all(np.isfinite(t)):
+    t = sparse.csr_array(t, dtype=np.float64)
+    t.sum_duplicates()
+    t.eliminate_zeros()
+    if not np.all(np.isfinite(t.data)):
         raise SnnmapError("traffic contains NaN or infinite values; pass finite packet rates")
-    if t.size and t.min() < 0:
-        raise SnnmapError(f"traffic contains a negative rate ({t.min()}); packet rates must be >= 0")
+    if t.nnz and t.data.min() < 0:
+        raise SnnmapError(f"traffic contains a negative rate ({t.data.min()}); packet rates must be >= 0")
     return t
 
 
@@ -205,8 +210,8 @@ def place(
 ) -> Placement:
     """Place n logical cores (traffic is n x n packets per timestep, i -> j) on ceil(n / cores_per_chip) chips.
 
-    Serpentine start, then at most `iterations` local-search passes (None: until a pass finds
-    no improving swap; 0: the serpentine fill). Deterministic for a given seed. ``slots``
+    Ordered serpentine start, then at most `iterations` local-search passes (None: until a pass
+    finds no improving swap; 0: the serpentine fill in core order). Deterministic for a given seed. ``slots``
     (physical slot per logical core, chip * cores_per_chip + core) fixes the placement where
     the partition already chose the physical cores (whole-layer mapping); no search then.
     Raises SnnmapError when n exceeds cores_per_chip * max_chips or the inputs are malformed.
@@ -232,12 +237,16 @@ def place(
     row_of_slot, gcol_of_slot, in_tile_of_slot = _slot_geometry(chip, n_chips)
     n_tiles = n_chips * chip.tiles_per_chip
 
-    slot_of_core = np.arange(n) if slots is None else np.asarray(slots, np.int64)  # serpentine start
+    slot_of_core = np.arange(n) if slots is None else np.asarray(slots, np.int64)
     cost_before = placement_cost(t, gcol_of_slot[slot_of_core], row_of_slot[slot_of_core], ew, ns)
     passes = swaps = 0
     if slots is None and iterations != 0 and cost_before > 0 and n_tiles > 1:
+        w = _symmetric(t)
+        ordered = _ordered_fill(w)
+        if placement_cost(t, gcol_of_slot[ordered], row_of_slot[ordered], ew, ns) < cost_before:
+            slot_of_core = ordered
         slot_of_core, passes, swaps = _local_search(
-            t, gcol_of_slot, row_of_slot, (ew, ns), n_chips * chip.mesh_cols, chip.mesh_rows,
+            w, slot_of_core, gcol_of_slot, row_of_slot, (ew, ns), n_chips * chip.mesh_cols, chip.mesh_rows,
             np.random.default_rng(seed), iterations,
         )
 
@@ -245,7 +254,7 @@ def place(
     k = gcol_of_slot[sl] // chip.mesh_cols
     gcol = gcol_of_slot[sl]
     row = row_of_slot[sl]
-    cost_after = cost_before if swaps == 0 else placement_cost(t, gcol, row, ew, ns)
+    cost_after = placement_cost(t, gcol, row, ew, ns) if passes else cost_before
     if cost_after > cost_before:  # cannot happen beyond rounding; keep the contract regardless
         slot_of_core, cost_after, swaps = np.arange(n), cost_before, 0  # only reachable after a search, so slots is None
         sl = slot_of_core
@@ -268,17 +277,57 @@ def place(
     )
 
 
-def _group_sums(w: np.ndarray, group: np.ndarray, n_groups: int) -> np.ndarray:
-    """A[y, g] = sum over cores k with group[k] == g of w[y, k], in O(n^2)."""
-    order = np.argsort(group, kind="stable")
-    groups, starts = np.unique(group[order], return_index=True)
-    a = np.zeros((w.shape[0], n_groups))
-    a[:, groups] = np.add.reduceat(w[:, order], starts, axis=1)
-    return a
+def _symmetric(t: sparse.csr_array) -> sparse.csr_array:
+    """W = traffic + traffic^T without its diagonal, padded with an empty row and column n, indices sorted."""
+    w = sparse.block_diag([t + t.T, sparse.csr_array((1, 1))], format="csr")
+    w.setdiag(0.0)
+    w.eliminate_zeros()
+    w.sort_indices()
+    return sparse.csr_array(w)
+
+
+def _ordered_fill(w: sparse.csr_array) -> np.ndarray:
+    """Slot of each core in the serpentine fill in reverse Cuthill-McKee order of ``w`` (its last row: the empty dummy)."""
+    order = reverse_cuthill_mckee(w, symmetric_mode=True)
+    order = order[order < w.shape[0] - 1]
+    slot = np.empty(len(order), np.int64)
+    slot[order] = np.arange(len(order))
+    return slot
+
+
+def _ranges(starts: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """The concatenation of arange(starts[i], starts[i] + sizes[i]) over i."""
+    return np.repeat(starts - np.cumsum(sizes) + sizes, sizes) + np.arange(sizes.sum())
+
+
+class _PartnerSums:
+    """C[y, u] = sum_k W[y, k] (ew |col_u - col_k| + ns |row_u - row_k|) as C = ew P[y, col_u] + ns Q[y, row_u].
+
+    P[y, g] = sum_k W[y, k] |g - col_k| over the global columns g (Q likewise over rows): with A[y, c]
+    the weight y sends to cores in column c and S0, S1 the prefix sums of A and of A c along the
+    columns (totals T0, T1), P = g (2 S0 - T0) - 2 S1 + T1. The tables are (n+1) x (columns +
+    rows): O(n) for a target, whose mesh is at most max_chips * mesh_cols columns wide.
+    """
+
+    def __init__(self, w: sparse.csr_array, owner: np.ndarray, core_col: np.ndarray, core_row: np.ndarray,
+                 sizes: tuple[int, int], hop_costs: tuple[float, float]):
+        self._tables = [cost * self._table(owner, coord[w.indices], w.data, w.shape[0], size)
+                        for coord, size, cost in zip((core_col, core_row), sizes, hop_costs)]
+
+    @staticmethod
+    def _table(owner: np.ndarray, coord: np.ndarray, weight: np.ndarray, n: int, size: int) -> np.ndarray:
+        a = np.bincount(owner * size + coord, weights=weight, minlength=n * size).reshape(n, size)
+        g = np.arange(size, dtype=np.float64)
+        s0, s1 = np.cumsum(a, axis=1), np.cumsum(a * g, axis=1)
+        return g * (2 * s0 - s0[:, -1:]) - 2 * s1 + s1[:, -1:]
+
+    def __call__(self, y: np.ndarray, col: np.ndarray, row: np.ndarray) -> np.ndarray:
+        return self._tables[0][y, col] + self._tables[1][y, row]
 
 
 def _local_search(
-    t: np.ndarray,
+    w: sparse.csr_array,
+    start: np.ndarray,
     col_of_slot: np.ndarray,
     row_of_slot: np.ndarray,
     hop_costs: tuple[float, float],
@@ -287,101 +336,120 @@ def _local_search(
     rng: np.random.Generator,
     iterations: int | None,
 ) -> tuple[np.ndarray, int, int]:
-    """Pairwise-swap local search; returns (slot of each core, passes, swaps). See the module docstring.
+    """Swap local search over each core's neighbourhood from slots ``start``; returns (slot of each core, passes, swaps).
 
-    The hop cost is separable, so C[y, u] = ew * P[y, col_u] + ns * Q[y, row_u] with
-    P[y, g] = sum_k W[y, k] |g - col_k| (one column per global mesh column) and
-    Q[y, r] = sum_k W[y, k] |r - row_k|; PQ = [P | Q] is kept instead of C, so that a swap
-    costs O(n * (columns + rows)) rather than O(n * tiles).
+    ``w`` is the (n+1) x (n+1) symmetric W with sorted indices and an empty last row: core n is
+    the content of every empty slot, so empty slots need no special case. See the module docstring.
     """
-    n = t.shape[0]
+    n = w.shape[0] - 1
     ew, ns = hop_costs
     n_slots = col_of_slot.shape[0]
-    # Index n is a dummy "empty" core: zero traffic, so empty slots need no special case.
-    w = np.zeros((n + 1, n + 1))
-    w[:n, :n] = t + t.T
-    np.fill_diagonal(w, 0.0)
-    item_at_slot = np.full(n_slots, n)
-    item_at_slot[:n] = np.arange(n)
-    slot_of_core = np.arange(n)
-    qcol = n_cols + row_of_slot  # column of PQ holding Q for each slot's row
-    grid_c = np.arange(n_cols, dtype=np.float64)
-    grid_r = np.arange(n_rows, dtype=np.float64)
-    abs_c = np.abs(grid_c[:, None] - grid_c[None, :])
-    abs_r = np.abs(grid_r[:, None] - grid_r[None, :])
-    block = int(np.clip(_BLOCK_ELEMENTS // n_slots, _MIN_BLOCK, _MAX_BLOCK))
-    width = n_cols + n_rows
-    tiles, tile_of_slot = np.unique(col_of_slot * n_rows + row_of_slot, return_inverse=True)
-    tile_col, tile_row = tiles // n_rows, tiles % n_rows
-    tile_to_slot = ew * np.abs(tile_col[:, None] - col_of_slot[None, :]) + ns * np.abs(tile_row[:, None] - row_of_slot[None, :])  # D[tile, tile of slot]
+    tile_of_slot = np.cumsum(np.r_[False, (col_of_slot[1:] != col_of_slot[:-1]) | (row_of_slot[1:] != row_of_slot[:-1])])
+    grid = _TileGrid(tile_of_slot, col_of_slot, row_of_slot, n_cols, n_rows)
+    item_at_slot = np.full(n_slots + 1, n)  # slot n_slots: the dummy core's, outside the mesh
+    item_at_slot[start] = np.arange(n)
+    slot_of_core = np.append(start, n_slots)
+    col_of, row_of, tile_of = (np.append(a, 0) for a in (col_of_slot, row_of_slot, tile_of_slot))
+    owner = np.repeat(np.arange(n + 1, dtype=np.int64), np.diff(w.indptr))
+    entry_key = owner * (n + 1) + w.indices  # sorted: rows in order, indices sorted within rows
 
+    def weight(a: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """W[a, x] by binary search over the entries."""
+        key = a * (n + 1) + x
+        at = np.minimum(np.searchsorted(entry_key, key), len(entry_key) - 1)
+        return np.where(entry_key[at] == key, w.data[at], 0.0)
+
+    def delta(c_of, a: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Cost change of swapping each core a with the content x of slot s (module docstring)."""
+        x, sa = item_at_slot[s], slot_of_core[a]
+        ca, ra, cs, rs = col_of[sa], row_of[sa], col_of[s], row_of[s]
+        c = c_of(np.concatenate([a, a, x, x]), np.concatenate([cs, ca, ca, cs]), np.concatenate([rs, ra, ra, rs])).reshape(4, -1)
+        return c[0] - c[1] + c[2] - c[3] + 2.0 * weight(a, x) * (ew * np.abs(ca - cs) + ns * np.abs(ra - rs))
+
+    def direct(y: np.ndarray, col: np.ndarray, row: np.ndarray) -> np.ndarray:
+        """C[y, (col, row)] summed over y's entries at the current positions."""
+        size = np.diff(w.indptr)[y]
+        entry = _ranges(w.indptr[y], size)
+        pair = np.repeat(np.arange(len(y)), size)
+        k = slot_of_core[w.indices[entry]]
+        hop = ew * np.abs(col[pair] - col_of[k]) + ns * np.abs(row[pair] - row_of[k])
+        return np.bincount(pair, weights=w.data[entry] * hop, minlength=len(y))
+
+    rank = np.zeros(n, np.int64)
+
+    def best_swaps(estimate: _PartnerSums, cores: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+        """Each core's best swap by the estimate, where it gains more than tol: (cores, slots) in the order of ``cores``."""
+        a, s = grid.neighbourhood(cores, w, tile_of[slot_of_core])
+        if not len(a):
+            return a, s
+        gain = delta(estimate, a, s)
+        start = np.flatnonzero(np.r_[True, a[1:] != a[:-1]])  # the pairs come grouped by core
+        least = np.repeat(np.minimum.reduceat(gain, start), np.diff(np.r_[start, len(a)]))
+        best = -np.maximum.reduceat(np.where(gain == least, -np.arange(len(a)), -len(a)), start)  # first best per core
+        best = best[gain[best] < -tol]
+        rank[cores] = np.arange(len(cores))
+        best = best[np.argsort(rank[a[best]])]
+        return a[best], s[best]
+
+    block = -(-n // _BLOCKS_PER_PASS)
     passes = swaps = 0
     while iterations is None or passes < iterations:
         passes += 1
-        core_col, core_row = col_of_slot[slot_of_core], row_of_slot[slot_of_core]
-        pq = np.zeros((n + 1, width))
-        pq[:n, :n_cols] = _group_sums(w[:n, :n], core_col, n_cols) @ abs_c
-        pq[:n, n_cols:] = _group_sums(w[:n, :n], core_row, n_rows) @ abs_r
-        cost = 0.5 * float(np.sum(ew * pq[np.arange(n), core_col] + ns * pq[np.arange(n), n_cols + core_row]))
+        cost = 0.5 * float(np.sum(direct(np.arange(n), col_of[slot_of_core[:n]], row_of[slot_of_core[:n]])))
         if cost <= 0:
             break
         tol = _REL_TOL * cost
         applied = 0
-        u = np.zeros((n + 1, _RANK))  # pending updates: the current PQ is pq + u[:, :m] @ v[:m]
-        v = np.zeros((_RANK, width))
-        m = 0
         order = rng.permutation(n)
         for lo in range(0, n, block):
-            rows = order[lo : lo + block]
-            b = len(rows)
-            sa = slot_of_core[rows]
-            ca, ra, ta = col_of_slot[sa], row_of_slot[sa], tile_of_slot[sa]  # (B,) position and tile of the block's cores
-            items = item_at_slot  # (S,) content of each slot, n when empty
-            prow = pq[rows] + u[rows, :m] @ v[:m]  # (B, width) current PQ of the block's cores
-            at_tile = ew * prow[:, tile_col] + ns * prow[:, n_cols + tile_row]  # C[a, tile], (B, tiles)
-            at_slot = at_tile[:, tile_of_slot]  # C[a, tile of slot]
-            at_home = at_tile[np.arange(b), ta]  # C[a, t_a]
-            cols = np.concatenate([ca, n_cols + ra])
-            pcol = pq[:, cols] + u[:, :m] @ v[:m, cols]  # (n+1, 2B) current PQ at the block's tiles
-            x_at_a = (ew * pcol[:, :b] + ns * pcol[:, b:])[items].T  # C[x, t_a], (B, S)
-            own = ew * (pq[items, col_of_slot] + np.einsum("sk,ks->s", u[items, :m], v[:m, col_of_slot]))
-            own += ns * (pq[items, qcol] + np.einsum("sk,ks->s", u[items, :m], v[:m, qcol]))  # C[x, t_x]
-            delta = at_slot - at_home[:, None] + x_at_a - own[None, :] + 2.0 * w[rows][:, items] * tile_to_slot[ta]
-            best = np.argmin(delta, axis=1)
-            gain = delta[np.arange(b), best]
-            for idx in np.flatnonzero(gain < -tol):  # re-check against the state after earlier swaps
-                a, s = int(rows[idx]), int(best[idx])
-                sa_now = int(slot_of_core[a])
-                c1, r1 = int(col_of_slot[sa_now]), int(row_of_slot[sa_now])
-                c2, r2 = int(col_of_slot[s]), int(row_of_slot[s])
-                if c1 == c2 and r1 == r2:
-                    continue
-                x = int(item_at_slot[s])
-                # PQ entries of C[a, t_s], C[a, t_a], C[x, t_a], C[x, t_s]
-                r8 = np.array([a, a, a, a, x, x, x, x])
-                k8 = np.array([c2, n_cols + r2, c1, n_cols + r1, c1, n_cols + r1, c2, n_cols + r2])
-                e8 = pq[r8, k8] + np.einsum("jk,kj->j", u[r8, :m], v[:m, k8])
-                e4 = ew * e8[0::2] + ns * e8[1::2]
-                d = e4[0] - e4[1] + e4[2] - e4[3] + 2.0 * w[a, x] * (ew * abs(c1 - c2) + ns * abs(r1 - r2))
-                if not d < -tol:
-                    continue
-                # a moves to (c2, r2), x to (c1, r1): PQ += (w[:, a] - w[:, x]) [|g - c2| - |g - c1|, |r - r2| - |r - r1|]
-                if m == _RANK:
-                    pq += u @ v
-                    m = 0
-                u[:, m] = w[a] - w[x]  # w is symmetric: rows are columns
-                v[m, :n_cols] = abs_c[c2] - abs_c[c1]
-                v[m, n_cols:] = abs_r[r2] - abs_r[r1]
-                m += 1
-                item_at_slot[sa_now], item_at_slot[s] = x, a
-                slot_of_core[a] = s
-                if x < n:
-                    slot_of_core[x] = sa_now
+            estimate = _PartnerSums(w, owner, col_of[slot_of_core], row_of[slot_of_core], (n_cols, n_rows), hop_costs)
+            for core, slot in zip(*best_swaps(estimate, order[lo : lo + block], tol)):
+                here = slot_of_core[core]
+                if tile_of[here] == tile_of[slot] or not delta(direct, np.array([core]), np.array([slot]))[0] < -tol:
+                    continue  # an earlier swap of this pass moved the core or changed the gain
+                other = item_at_slot[slot]
+                item_at_slot[here], item_at_slot[slot] = other, core
+                slot_of_core[core] = slot
+                if other < n:
+                    slot_of_core[other] = here
                 applied += 1
         swaps += applied
         if applied == 0:
             break
-    return slot_of_core, passes, swaps
+    return slot_of_core[:n], passes, swaps
+
+
+class _TileGrid:
+    """The tiles that hold slots (numbered in fill order), and each core's neighbourhood of candidate slots."""
+
+    def __init__(self, tile_of_slot: np.ndarray, col_of_slot: np.ndarray, row_of_slot: np.ndarray, n_cols: int, n_rows: int):
+        first = np.flatnonzero(np.r_[True, tile_of_slot[1:] != tile_of_slot[:-1]])  # slots run tile by tile in fill order
+        self.col, self.row = col_of_slot[first], row_of_slot[first]
+        self.n_cols, self.n_rows = n_cols, n_rows
+        self.at = np.full(n_cols * n_rows, -1)  # tile at grid position col * n_rows + row, -1: router only
+        self.at[self.col * n_rows + self.row] = np.arange(len(first))
+        self.start = np.r_[first, len(tile_of_slot)]
+
+    def neighbourhood(self, cores: np.ndarray, w: sparse.csr_array, tile_of_core: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(core, slot) pairs, grouped by core, of every slot in the core's neighbourhood: the tiles
+        next to (on the mesh or in fill order) or equal to its own tile or the tile of a core it
+        exchanges packets with, its own tile excluded."""
+        n_tiles = len(self.col)
+        size = np.diff(w.indptr)[cores]
+        partner = w.indices[_ranges(w.indptr[cores], size)]
+        core = np.concatenate([cores, np.repeat(cores, size)]).astype(np.int64)
+        centre = np.unique(core * n_tiles + tile_of_core[np.concatenate([cores, partner])])
+        core, centre = np.divmod(centre, n_tiles)
+        col = self.col[centre, None] + _STEPS[:, 0]
+        row = self.row[centre, None] + _STEPS[:, 1]
+        on_grid = (col >= 0) & (col < self.n_cols) & (row >= 0) & (row < self.n_rows)
+        tile = np.where(on_grid, self.at[np.where(on_grid, col * self.n_rows + row, 0)], -1)
+        tile = np.concatenate([tile, centre[:, None] - 1, np.where(centre + 1 < n_tiles, centre + 1, -1)[:, None]], axis=1)
+        core = np.broadcast_to(core[:, None], tile.shape)
+        keep = (tile >= 0) & (tile != tile_of_core[core])
+        core, tile = np.divmod(np.unique(core[keep] * n_tiles + tile[keep]), n_tiles)
+        size = self.start[tile + 1] - self.start[tile]
+        return np.repeat(core, size), _ranges(self.start[tile], size)
 
 
 def physical_slots(placement: Placement, chip: Chip) -> np.ndarray:

@@ -165,6 +165,21 @@ def test_partition_respects_every_budget(paper_compiled):
     assert np.unique(compiled.program.core_of[fc1.offset:fc1.offset + fc1.size]).size >= 2
 
 
+def test_core_traffic_is_sparse_and_counts_one_packet_per_route(paper_compiled):
+    """Per source neuron on a core and destination core, its rate: summed here route by route."""
+    from snnmap.compilers.partition import core_traffic
+
+    compiled, _ = paper_compiled
+    part, index, rates = compiled.partition, compiled.index, compiled.rates
+    traffic = core_traffic(part, index, rates)
+    assert traffic.format == "csr" and traffic.shape == (part.cores, part.cores)
+    dense = np.zeros((part.cores, part.cores))
+    for source in range(index.neurons):
+        for destination in part.route_core[part.route_indptr[source]:part.route_indptr[source + 1]]:
+            dense[part.core_of[source], destination] += rates[source]
+    np.testing.assert_allclose(traffic.toarray(), dense, rtol=1e-12, atol=0)
+
+
 def test_fan_out_budget_shrinks_the_cores_of_the_layer_that_reaches_too_far():
     """8 inputs fully connected to 64 neurons spread over 8 cores: 8 neurons x 8 destination
     cores = 64 routing entries per core, over a budget of 40, so the source layer must split."""

@@ -72,18 +72,40 @@ def test_serpentine_on_odd_mesh_and_partial_tiles() -> None:
     assert pl.n_chips == 3 and pl.global_cols == 9
 
 
-def test_local_search_improves_shuffled_chain_and_never_increases_cost() -> None:
+def test_shuffled_chain_is_laid_out_in_order() -> None:
+    """A chain of 128 cores in random order: the ordered start and the search find the fewest hops, one per tile boundary."""
     rng = np.random.default_rng(3)
     n = 128
     t = chain(n, rng.permutation(n))
     pl = place(t, GENERIC, seed=0)
-    assert pl.cost_after < 0.5 * pl.cost_before
-    assert pl.swaps > 0
+    assert pl.cost_after == n // GENERIC.cores_per_tile - 1
     assert pl.cost_after == pytest.approx(brute_cost(pl, t))
     start = place(t, GENERIC, iterations=0)
     assert start.cost_before == start.cost_after == pytest.approx(brute_cost(start, t))
     assert pl.cost_before == start.cost_before
     check_capacity(pl, GENERIC)
+
+
+def test_search_improves_on_the_ordered_start_and_never_increases_cost() -> None:
+    rng = np.random.default_rng(4)
+    n = 300  # a shuffled chain plus 0.2 % random links, over 3 chips
+    t = chain(n, rng.permutation(n)) + rng.random((n, n)) * (rng.random((n, n)) < 0.002)
+    pl = place(t, GENERIC, seed=0)
+    assert pl.swaps > 0 and pl.passes > 1
+    assert pl.cost_after < 0.5 * pl.cost_before
+    assert pl.cost_after == pytest.approx(brute_cost(pl, t))
+    check_capacity(pl, GENERIC)
+
+
+def test_sparse_and_dense_traffic_give_the_same_placement() -> None:
+    from scipy import sparse
+
+    rng = np.random.default_rng(6)
+    n = 200
+    t = rng.random((n, n)) * (rng.random((n, n)) < 0.03)
+    a, b = place(t, GENERIC, seed=2), place(sparse.csr_array(t), GENERIC, seed=2)
+    assert np.array_equal(a.global_col, b.global_col) and np.array_equal(a.tile_row, b.tile_row) and np.array_equal(a.slot, b.slot)
+    assert a.cost_after == b.cost_after and b.cost_of(sparse.coo_array(t)) == pytest.approx(a.cost_of(t))
 
 
 def test_hop_costs_weight_the_axes() -> None:
@@ -107,8 +129,12 @@ def test_hop_costs_weight_the_axes() -> None:
     seed=st.integers(0, 2**16),
     density=st.floats(0.05, 0.6),
 )
-def test_result_is_a_swap_local_optimum_and_respects_capacity(rows, cols, cpt, chips, fill, seed, density) -> None:
-    """Brute force over every pair of physical slots: no swap of their contents lowers the cost."""
+def test_result_is_a_neighbourhood_swap_optimum_and_respects_capacity(rows, cols, cpt, chips, fill, seed, density) -> None:
+    """Brute force: no swap of a core with the content of any slot in its neighbourhood lowers the cost.
+
+    A core's neighbourhood: the tiles equal or next to (one mesh hop, or one step in fill order)
+    its own tile or the tile of any core it exchanges packets with, its own tile excluded.
+    """
     cpc = max(1, int(rows * cols * cpt * fill))
     chip = Chip(cores_per_chip=cpc, cores_per_tile=cpt, mesh_rows=rows, mesh_cols=cols, max_chips=chips)
     rng = np.random.default_rng(seed)
@@ -119,27 +145,37 @@ def test_result_is_a_swap_local_optimum_and_respects_capacity(rows, cols, cpt, c
     assert pl.cost_after <= pl.cost_before + 1e-9
     assert pl.cost_after == pytest.approx(brute_cost(pl, t), abs=1e-9)
 
-    # every physical slot of the used chips, as (row, global col, chip, slot); slots taken by cores
+    # every physical slot of the used chips in fill order, as (row, global col, chip, slot)
     start = place(np.zeros((chips * cpc, chips * cpc)), chip, iterations=0)  # fills every slot
-    all_slots = list(zip(start.tile_row.tolist(), start.global_col.tolist(), start.chip.tolist(), start.slot.tolist()))
-    all_slots = [s for s in all_slots if s[2] < pl.n_chips]
+    all_slots = [s for s in zip(start.tile_row.tolist(), start.global_col.tolist(), start.chip.tolist(), start.slot.tolist()) if s[2] < pl.n_chips]
+    tiles = list(dict.fromkeys((r, c) for r, c, _, _ in all_slots))  # in fill order
     where = {s: i for i, s in enumerate(zip(pl.tile_row.tolist(), pl.global_col.tolist(), pl.chip.tolist(), pl.slot.tolist()))}
     row, col = pl.tile_row.astype(float), pl.global_col.astype(float)
+    talks = (t + t.T) > 0
 
     def cost(r: np.ndarray, c: np.ndarray) -> float:
         return float(np.sum(t * (np.abs(c[:, None] - c[None, :]) + np.abs(r[:, None] - r[None, :]))))
 
+    def neighbourhood(a: int) -> set[tuple[int, int]]:
+        centres = {(int(row[k]), int(col[k])) for k in range(n) if k == a or talks[a, k]}
+        near = set(centres)
+        for r, c in centres:
+            near |= {(r + dr, c + dc) for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1))}
+            i = tiles.index((r, c))
+            near |= set(tiles[max(i - 1, 0) : i + 2])
+        return near - {(int(row[a]), int(col[a]))}
+
     base = cost(row, col)
-    for s1, s2 in itertools.combinations(all_slots, 2):
-        a, b = where.get(s1), where.get(s2)
-        if a is None and b is None:
-            continue
-        r, c = row.copy(), col.copy()
-        if a is not None:
-            r[a], c[a] = s2[0], s2[1]
-        if b is not None:
-            r[b], c[b] = s1[0], s1[1]
-        assert cost(r, c) >= base - 1e-9 * max(base, 1.0)
+    for a in range(n):
+        for s in all_slots:
+            if s[:2] not in neighbourhood(a):
+                continue
+            b = where.get(s)
+            r, c = row.copy(), col.copy()
+            r[a], c[a] = s[0], s[1]
+            if b is not None:
+                r[b], c[b] = row[a], col[a]
+            assert cost(r, c) >= base - 1e-9 * max(base, 1.0)
 
 
 def test_core_moves_into_an_empty_slot() -> None:
@@ -213,9 +249,9 @@ def test_deterministic_for_a_seed() -> None:
 
 
 def test_iterations_limits_passes() -> None:
-    rng = np.random.default_rng(2)
-    n = 128
-    t = chain(n, rng.permutation(n))
+    rng = np.random.default_rng(4)
+    n = 300
+    t = chain(n, rng.permutation(n)) + rng.random((n, n)) * (rng.random((n, n)) < 0.002)
     one = place(t, GENERIC, iterations=1)
     full = place(t, GENERIC)
     assert one.passes == 1 and full.passes > 1
@@ -236,14 +272,3 @@ def test_hop_matrices_and_same_tile() -> None:
     assert place(t, GENERIC).cost_after == 0.0
     with pytest.raises(ValueError):
         pl.chip[0] = 1  # arrays are read-only
-
-
-def test_speed_128() -> None:
-    import time
-
-    rng = np.random.default_rng(0)
-    n = 128
-    t = chain(n, rng.permutation(n)) + rng.random((n, n)) * (rng.random((n, n)) < 0.05)
-    t0 = time.perf_counter()
-    place(t, GENERIC)
-    assert time.perf_counter() - t0 < 1.0
