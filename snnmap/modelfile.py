@@ -160,7 +160,7 @@ def _from_record(path: Path, record: dict) -> nn.Module:
     if name not in MODELS:
         raise SnnmapError(f"{path}: unknown architecture {name!r}; this snnmap knows {', '.join(MODELS)}")
     try:
-        config = LidarConfig(**arch.get("config", {}))
+        config = LidarConfig(**{"cnn_output": "tanh", **arch.get("config", {})})  # files from before cnn_output: tanh
         kwargs = {"alpha": record["alpha"], "gain": record["gain"]} if record["alpha"] is not None else {}
         model = build_model(name, config, **kwargs)
     except (TypeError, ValueError) as exc:

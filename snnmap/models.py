@@ -5,11 +5,18 @@ kinematics vector (x, y, vx, vy, theta) and return two motor values ``[B, 2]``:
 
     image -> 3 x (Conv2d -> LIF|ReLU -> MaxPool2d 2x2) -> Flatten -> FC1 -> LIF|ReLU --+
     kinematics -> FC2 -> LIF|ReLU -> FC3 -> LIF|ReLU (32) ------------------------------+-> Concat
-    Concat -> FC4 -> LIF (SNN) | tanh (CNN) -> 2 outputs
+    Concat -> FC4 -> LIF (SNN) | linear (CNN) -> 2 outputs
 
 The SNN's output spikes s in {0, 1} are motor commands 2s - 1 (:meth:`command`); the
-CNN's tanh output already lies in [-1, 1]. Sizes the paper leaves open are fields of
+CNN's output is the command itself. Sizes the paper leaves open are fields of
 :class:`LidarConfig` with the defaults documented in the README.
+
+The CNN's output layer (``LidarConfig.cnn_output``; the paper does not say) is linear:
+an MSE regression onto commands that are ~90 % "+1" per channel drives a tanh output into
+saturation on some training folds, where its gradient vanishes and the CNN stays at the
+label prior for good (measured: 2 of 5 folds at 90 epochs, every seed, outputs +1 on every
+frame); a linear output has no such trap. ``"tanh"`` keeps the earlier twin, and model
+files from before the field existed load as tanh.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from torch import Tensor, nn
 
 from snnmap.nn import LIF, Gain, gain_value
 
+CNN_OUTPUTS = {"linear": nn.Identity, "tanh": nn.Tanh}  # the CNN's output layer (LidarConfig.cnn_output)
 MAX_LAYER_ELEMENTS = 2**28  # weights or neurons per layer: 1 GiB of float32, over 1,000 times the paper's largest layer
 
 
@@ -41,13 +49,16 @@ class LidarConfig:
     fc3: int = 32
     outputs: int = 2
     bias: bool = True
+    cnn_output: str = "linear"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
-        positive = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("padding", "bias", "channels")}
+        positive = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("padding", "bias", "channels", "cnn_output")}
         bad = [name for name, value in positive.items() if not (type(value) is int and value > 0)]
         if bad or not self.channels or min(self.channels) <= 0 or type(self.padding) is not int or self.padding < 0:
             raise ValueError(f"invalid LidarConfig: {', '.join(bad) or 'channels/padding'} must be positive integers")
+        if self.cnn_output not in CNN_OUTPUTS:
+            raise ValueError(f"invalid LidarConfig: cnn_output must be one of {', '.join(CNN_OUTPUTS)}, not {self.cnn_output!r}")
         if self.feature_size() <= 0:
             raise ValueError(f"image_size {self.image_size} is too small for {len(self.channels)} conv+pool stages")
         for layer, what, count in self.layer_sizes():
@@ -158,23 +169,26 @@ class LidarSNN(_LidarNet):
 
 
 class LidarCNN(_LidarNet):
-    """The CNN twin: the same shapes with ReLU activations and a tanh output."""
+    """The CNN twin: the same shapes with ReLU activations and a linear (or tanh) output."""
 
     kind = "lidar-cnn"
     activation_name = "relu"
-    output_name = "tanh"
     alpha = None
     gain = None
+
+    @property
+    def output_name(self) -> str:
+        return self.config.cnn_output
 
     def activation(self, size: int) -> nn.Module:
         return nn.ReLU()
 
     def output_activation(self, size: int) -> nn.Module:
-        return nn.Tanh()
+        return CNN_OUTPUTS[self.config.cnn_output]()
 
     @staticmethod
     def command(output: Tensor) -> Tensor:
-        """The tanh output is the motor command."""
+        """The output is the motor command."""
         return output
 
 

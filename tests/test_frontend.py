@@ -5,7 +5,7 @@ from torch import nn
 from snnmap import ir
 from snnmap import nn as snn
 from snnmap.frontends import FrontendError, from_torch
-from snnmap.models import build_model
+from snnmap.models import LidarConfig, build_model
 
 
 def test_paper_snn_lowers_to_the_expected_ops():
@@ -20,10 +20,11 @@ def test_paper_snn_lowers_to_the_expected_ops():
                               "input_encodings": {"lidar": "spikes", "kinematics": "dense"}}
 
 
-def test_cnn_twin_lowers_with_relu_and_tanh():
-    graph = from_torch(build_model("lidar-cnn", seed=0))
+@pytest.mark.parametrize("output, tanh", [("linear", 0), ("tanh", 1)])
+def test_cnn_twin_lowers_with_relu_and_its_output(output, tanh):
+    graph = from_torch(build_model("lidar-cnn", LidarConfig(cnn_output=output), seed=0))
     ops = [node.op for node in graph.nodes.values()]
-    assert ops.count("ReLU") == 6 and ops.count("Tanh") == 1 and "LIF" not in ops
+    assert ops.count("ReLU") == 6 and ops.count("Tanh") == tanh and "LIF" not in ops
 
 
 class Functional(nn.Module):

@@ -40,6 +40,19 @@ def test_cnn_round_trip(tmp_path):
     assert loaded.kind == "lidar-cnn" and loaded.alpha is None
 
 
+def test_a_cnn_file_from_before_cnn_output_loads_with_its_tanh(tmp_path):
+    path = tmp_path / "cnn.pt"
+    snnmap.save_model(build_model("lidar-cnn", seed=0), path)
+    assert snnmap.load_model(path).config.cnn_output == "linear"
+    record = torch.load(path, weights_only=True)
+    config = {k: v for k, v in record["architecture"]["config"].items() if k != "cnn_output"}
+    _rewrite(path, architecture={**record["architecture"], "config": config})
+    old = snnmap.load_model(path)
+    assert old.config.cnn_output == "tanh" and isinstance(old.fc4_tanh, torch.nn.Tanh)
+    x = torch.zeros(1, 1, 59, 59), torch.full((1, 5), 50.0)
+    assert old(*x).abs().max() <= 1.0
+
+
 def _rewrite(path, **changes):
     """Edit the record as a file without checksums (older snnmap) would hold it."""
     record = torch.load(path, weights_only=True)

@@ -25,7 +25,16 @@ def test_forward_over_a_sequence(kind):
         assert set(out.unique().tolist()) <= {0.0, 1.0}
         assert set(LidarSNN.command(out).unique().tolist()) <= {-1.0, 1.0}
     else:
-        assert out.abs().max() <= 1.0 and torch.equal(LidarCNN.command(out), out)
+        assert torch.equal(LidarCNN.command(out), out) and isinstance(model.fc4_linear, torch.nn.Identity)
+
+
+def test_the_cnn_output_is_linear_or_tanh():
+    lidar, kinematics = (torch.rand(4, 1, 59, 59) < 0.05).float(), 100 * torch.randn(4, 5)
+    linear = build_model("lidar-cnn", seed=1)
+    tanh = build_model("lidar-cnn", LidarConfig(cnn_output="tanh"), seed=1)
+    assert torch.allclose(tanh(lidar, kinematics), torch.tanh(linear(lidar, kinematics)))
+    with pytest.raises(ValueError, match="cnn_output"):
+        LidarConfig(cnn_output="sigmoid")
 
 
 def test_configurable_sizes():

@@ -10,7 +10,7 @@ motor channels,
 .. math:: L = \frac{1}{W B \cdot 2} \sum_{k, b, j} \bigl(y_{kbj} - c_{kbj}\bigr)^2,
    \qquad y \in \{-1, +1\},
 
-where for the CNN :math:`c` is its tanh output and for the SNN it depends on ``loss``:
+where for the CNN :math:`c` is its (linear) output and for the SNN it depends on ``loss``:
 
 * ``"spikes"`` (the paper's recipe): :math:`c = 2s - 1`, the remapped output spike, with
   the surrogate gradient through :math:`s`;
@@ -21,7 +21,7 @@ where for the CNN :math:`c` is its tanh output and for the SNN it depends on ``l
   output always fires. Its membrane then climbs far above threshold, where the Gaussian
   surrogate is ~0, and the network stops learning (measured: it stays at the
   always-forward MSE for 20 epochs). The tanh keeps a gradient that grows with the
-  error, as the CNN's tanh does.
+  error while the membrane is near threshold.
 
 Kinematics are standardised with mean and std of the training frames; after training the
 map is folded into FC2 (:meth:`~snnmap.training.data.Standardizer.fold_into`), so the
@@ -42,7 +42,7 @@ sequences at once, zero-padded at the end and masked, which leaves a causal netw
 outputs unchanged) and reports the MSE pooled over all test frames and both channels
 next to the sign-error rate: the fraction of channel-frames whose output has the wrong
 sign (CNN: output <= 0 counts as -1), pooled and per channel (right, left). For the SNN
-every error is a wrong spike, so MSE = 4 x error rate, while the CNN's tanh output can
+every error is a wrong spike, so MSE = 4 x error rate, while the CNN's output can
 hedge (MSE below 4 x its error rate); errors split into *spurious* spikes (spike where
 the label is -1) and *missed* spikes (none where it is +1). ``baseline_mse`` is the MSE of
 always driving forward, (+1, +1), on the same frames: a model below it has learnt
