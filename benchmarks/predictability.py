@@ -11,7 +11,8 @@ train`` or a sweep's ``models/<run_id>.pt``; give the fold it was tested on), an
 their sign errors fall (forward held, turn or pause held, key changed). Without
 DATASET_DIR the default dataset (``snnmap data generate``: 38 sequences, seed 0) is generated
 into a temporary folder. The second form simulates N sequences (default 12) per operator
-setting of :data:`VARIANTS` in memory and tabulates how the ceiling moves. Tables are printed
+setting of :data:`VARIANTS` (operator settings, and the rover's turn rate) in memory and
+tabulates how the ceiling moves. Tables are printed
 as Markdown.
 """
 
@@ -24,7 +25,8 @@ import tempfile
 
 import pandas as pd
 
-# label -> OperatorSettings changes (snnmap.data.operator: fields of OperatorSettings or of its habits)
+# label -> OperatorSettings changes (snnmap.data.operator: fields of OperatorSettings or of its habits),
+# plus RoverSpec changes under "rover" (snnmap.data.rover; track sets the in-place turn rate)
 VARIANTS: dict[str, dict] = {
     "default": {},
     "reaction 1 frame": {"reaction_frames": (1,), "reaction_weights": (1.0,)},
@@ -37,6 +39,9 @@ VARIANTS: dict[str, dict] = {
     "turn trigger 10 deg": {"start_tolerance": math.radians(10.0)},
     "turn trigger 30 deg": {"start_tolerance": math.radians(30.0)},
     "no random habits": {"overshoot_prob": 0.0, "pause_prob": 0.0, "reverse_prob": 0.0, "stop_tolerance": (math.radians(6.5), math.radians(6.5))},
+    "no pauses": {"pause_prob": 0.0, "initial_pause": (0,)},
+    "turn rate / 3 (track 0.48 m)": {"rover": {"track": 0.48}},
+    "calibrated: turn rate / 3, no pauses": {"rover": {"track": 0.48}, "pause_prob": 0.0, "initial_pause": (0,)},
 }
 
 
@@ -76,11 +81,14 @@ def settings_table(sequences: int, seed: int) -> pd.DataFrame:
 
     from snnmap.data.generate import GeneratorSettings, simulate_sequence
     from snnmap.data.operator import OperatorSettings
+    from snnmap.data.rover import RoverSpec
     from snnmap.training.ceiling import operator_predictions, score
 
     rows = []
     for label, changes in tqdm(VARIANTS.items(), desc="operator settings", unit="setting"):
-        settings = GeneratorSettings(operator=OperatorSettings().replace(**changes))
+        changes = dict(changes)
+        rover = RoverSpec(**changes.pop("rover", {}))
+        settings = GeneratorSettings(rover=rover, operator=OperatorSettings().replace(**changes))
         made = []
         for index in range(sequences):
             try:

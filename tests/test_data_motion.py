@@ -30,6 +30,29 @@ def test_rover_figures_and_kinematics():
     assert state.theta < 0
 
 
+def test_rover_settings_set_the_turn_rate_and_refuse_bad_values(tmp_path, capsys):
+    from snnmap.cli import main
+    from snnmap.data import load_dataset
+
+    slow = SPEC.parse(["track=0.48"])  # the effective track: a third of the turn rate, the same straight speed
+    assert slow.turn_rate == pytest.approx(SPEC.turn_rate / 3) and slow.speed == SPEC.speed and slow.body_radius == SPEC.body_radius
+    turned = [drive(spec, RoverVariation(), RoverState(0.0, 0.0, 0.0), LEFT, 1.0, np.random.default_rng(0))[0].theta for spec in (SPEC, slow)]
+    assert turned[1] == pytest.approx(turned[0] / 3, rel=1e-6)
+    assert GeneratorSettings().to_dict()["rover"]["track"] == 0.16  # the default is unchanged
+    for bad, match in (("track=0", "track must be a positive number"), ("track=-1", "track must be"), ("track=nan", "track must be"),
+                       ("track=x", "'x' is not a number"), ("nope=1", "--rover takes FIELD=VALUE"), ("track", "--rover takes FIELD=VALUE")):
+        with pytest.raises(SnnmapError, match=match):
+            SPEC.parse([bad])
+    out = tmp_path / "data"
+    assert main(["data", "generate", "-o", str(out), "--sequences", "1", "--rover", "track=0.48", "--operator", "pause_prob=0"]) == 0
+    assert "rover track=0.48, operator pause_prob=0" in capsys.readouterr().out
+    assert load_dataset(out).generator["settings"]["rover"]["track"] == 0.48  # in the manifest
+    assert main(["data", "generate", "-o", str(tmp_path / "bad"), "--rover", "track=0"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("snnmap: error: ") and "rover: track must be a positive number" in err and err.count("\n") == 1
+    assert not (tmp_path / "bad").exists()
+
+
 def test_configurations_are_six_and_balanced():
     assert len(CONFIGURATIONS) == 6
     assert {n.split("-")[0] for n in CONFIGURATIONS} == {"straight", "angled"}

@@ -15,11 +15,12 @@ from snnmap.nn import GAINS
 def cmd_data_generate(args: argparse.Namespace) -> int:
     from snnmap.data import GeneratorSettings, generate_dataset
     from snnmap.data.operator import OperatorSettings
+    from snnmap.data.rover import RoverSpec
 
-    settings = GeneratorSettings(operator=OperatorSettings().parse(args.operator))
+    settings = GeneratorSettings(rover=RoverSpec().parse(args.rover), operator=OperatorSettings().parse(args.operator))
     dataset = generate_dataset(args.output, sequences=args.sequences, seed=args.seed, overwrite=args.overwrite, settings=settings)
     frames = sum(s.frames for s in dataset)
-    changed = f", operator {' '.join(args.operator)}" if args.operator else ""
+    changed = "".join(f", {name} {' '.join(items)}" for name, items in (("rover", args.rover), ("operator", args.operator)) if items)
     print(f"wrote {args.output}: {len(dataset)} sequences, {frames:,} frames (seed {args.seed}{changed})")
     return 0
 
@@ -145,6 +146,9 @@ def register(sub) -> None:
     gen.add_argument("--operator", action="append", default=[], metavar="FIELD=VALUE",
                      help="change an operator-model setting (repeatable; e.g. pause_prob=0, reaction_frames=1,2 reaction_weights=0.5,0.5; "
                           "angles in radians; fields and meanings: README, snnmap.data.operator)")
+    gen.add_argument("--rover", action="append", default=[], metavar="FIELD=VALUE",
+                     help="change a rover setting (repeatable; SI units; e.g. track=0.48, the effective track in m, which sets the "
+                          "in-place turn rate 2 x speed / track; fields: snnmap.data.rover.RoverSpec)")
     gen.set_defaults(run=cmd_data_generate)
     show = actions.add_parser("show", help="print a dataset's per-sequence table; with -o write PNG figures",
                               description="Print one row per sequence; with -o also write the first 20 spike frames of a sequence and the trajectories as PNGs.")

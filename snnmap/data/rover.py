@@ -16,6 +16,13 @@ track 16 cm (a small hobby rover), so straight speed v0 = 0.207 m/s and in-place
 2 v0 / b = 2.59 rad/s (148 deg/s, ~15 deg per frame). Commands: (1, 1) forward,
 (-1, -1) reverse, (1, -1) turn left (counter-clockwise), (-1, 1) turn right.
 
+``track`` is the *effective* track b of the kinematics above, the one scalar that sets the
+in-place turn rate without changing the straight speed: a skid-steered rover scrubs its
+tyres when it turns in place and turns slower than its wheel spacing says, as if its track
+were wider. The paper gives no turn rate; ``snnmap data generate --rover track=B`` changes
+it (the EKF's odometry and the operator's extrapolation use the same nominal b, so only the
+rover's dynamics change), and the README's calibration of the environment chooses one.
+
 Imperfections drawn per sequence (:class:`RoverVariation`): each true wheel radius is off
 its nominal by N(0, 1 %), the effective track is 2-10 % wider than nominal (tyre skid in
 in-place turns), and every physics step adds white body-velocity noise (floor bumps). The
@@ -26,9 +33,12 @@ therefore drifts, which is what the EKF corrects.
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
+
+from snnmap.errors import SnnmapError
 
 FORWARD = (1, 1)
 REVERSE = (-1, -1)
@@ -39,7 +49,11 @@ COMMANDS: tuple[tuple[int, int], ...] = (FORWARD, LEFT, RIGHT, REVERSE)
 
 @dataclass(frozen=True)
 class RoverSpec:
-    """Nominal rover geometry and drive; see the module docstring for the sources."""
+    """Nominal rover geometry and drive; see the module docstring for the sources.
+
+    Units: wheel_radius, track (effective, sets the turn rate) and body_radius m,
+    wheel_speed rad/s, motor_tau s, physics_hz Hz; all must be positive.
+    """
 
     wheel_radius: float = 0.033
     track: float = 0.16
@@ -47,6 +61,27 @@ class RoverSpec:
     body_radius: float = 0.12
     motor_tau: float = 0.06
     physics_hz: float = 100.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise SnnmapError(f"rover: {f.name} must be a positive number, not {value!r}")
+
+    def parse(self, items: list[str]) -> RoverSpec:
+        """A copy with ``FIELD=VALUE`` changes (the command line's ``--rover``; SI units)."""
+        names = [f.name for f in dataclasses.fields(self)]
+        changes = {}
+        for item in items:
+            name, sep, text = item.partition("=")
+            name = name.strip().replace("-", "_")
+            if not sep or name not in names:
+                raise SnnmapError(f"--rover takes FIELD=VALUE with FIELD one of {', '.join(names)}, not {item!r}")
+            try:
+                changes[name] = float(text)
+            except ValueError:
+                raise SnnmapError(f"--rover {name}: {text!r} is not a number") from None
+        return dataclasses.replace(self, **changes)
 
     @property
     def speed(self) -> float:
