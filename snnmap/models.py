@@ -8,14 +8,15 @@ kinematics vector (x, y, vx, vy, theta) and return two motor values ``[B, 2]``:
     Concat -> FC4 -> LIF (SNN) | linear (CNN) -> 2 outputs
 
 The SNN's output spikes s in {0, 1} are motor commands 2s - 1 (:meth:`command`); the
-CNN's output is the command itself. Sizes the paper leaves open are fields of
+CNN's command is its output clipped to the motors' range [-1, 1]. Sizes the paper leaves open are fields of
 :class:`LidarConfig` with the defaults documented in the README.
 
 The CNN's output layer (``LidarConfig.cnn_output``; the paper does not say) is linear:
 an MSE regression onto commands that are ~90 % "+1" per channel drives a tanh output into
 saturation on some training folds, where its gradient vanishes and the CNN stays at the
 label prior for good (measured: 2 of 5 folds at 90 epochs, every seed, outputs +1 on every
-frame); a linear output has no such trap. ``"tanh"`` keeps the earlier twin, and model
+frame); a linear output has no such trap, and its training loss is taken before the clip
+to [-1, 1], so an output past the range still has a gradient. ``"tanh"`` keeps the earlier twin, and model
 files from before the field existed load as tanh.
 """
 
@@ -188,8 +189,9 @@ class LidarCNN(_LidarNet):
 
     @staticmethod
     def command(output: Tensor) -> Tensor:
-        """The output is the motor command."""
-        return output
+        """The motor command: the output clipped to the motors' range [-1, 1] (for labels of
+        +-1 this can only lower each squared error; training's loss sees the raw output)."""
+        return output.clamp(-1.0, 1.0)
 
 
 MODELS: dict[str, type[_LidarNet]] = {LidarSNN.kind: LidarSNN, LidarCNN.kind: LidarCNN}

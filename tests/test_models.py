@@ -25,7 +25,7 @@ def test_forward_over_a_sequence(kind):
         assert set(out.unique().tolist()) <= {0.0, 1.0}
         assert set(LidarSNN.command(out).unique().tolist()) <= {-1.0, 1.0}
     else:
-        assert torch.equal(LidarCNN.command(out), out) and isinstance(model.fc4_linear, torch.nn.Identity)
+        assert torch.equal(LidarCNN.command(out), out.clamp(-1, 1)) and isinstance(model.fc4_linear, torch.nn.Identity)
 
 
 def test_the_cnn_output_is_linear_or_tanh():
@@ -33,6 +33,7 @@ def test_the_cnn_output_is_linear_or_tanh():
     linear = build_model("lidar-cnn", seed=1)
     tanh = build_model("lidar-cnn", LidarConfig(cnn_output="tanh"), seed=1)
     assert torch.allclose(tanh(lidar, kinematics), torch.tanh(linear(lidar, kinematics)))
+    assert torch.equal(LidarCNN.command(torch.tensor([-3.0, -0.5, 0.25, 2.0])), torch.tensor([-1.0, -0.5, 0.25, 1.0]))
     with pytest.raises(ValueError, match="cnn_output"):
         LidarConfig(cnn_output="sigmoid")
 

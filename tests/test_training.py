@@ -263,3 +263,15 @@ def test_summary_statistics_use_the_sample_std():
     assert test["best_alpha"] == 0.6
     expected = welch(0.1, np.std([0.10, 0.08, 0.12], ddof=1), 3, 0.1, np.std([0.11, 0.09, 0.10], ddof=1), 3)
     assert (test["t"], test["p"]) == pytest.approx(expected)
+
+
+def test_the_cnn_trains_on_its_raw_output_and_commands_the_clipped_one():
+    """Past the motor range a wrong output still has a gradient; the command (and every test metric) is clipped."""
+    from snnmap.training.train import _loss
+
+    cnn = build_model("lidar-cnn", seed=0)
+    output = torch.tensor([[3.0, -3.0]], requires_grad=True)
+    loss = _loss(cnn, output, [], torch.tensor([[-1.0, 1.0]]), "membrane")
+    loss.backward()
+    assert float(loss) == 16.0 and torch.all(output.grad.abs() > 0)
+    assert torch.equal(cnn.command(output.detach()), torch.tensor([[1.0, -1.0]]))

@@ -10,7 +10,8 @@ motor channels,
 .. math:: L = \frac{1}{W B \cdot 2} \sum_{k, b, j} \bigl(y_{kbj} - c_{kbj}\bigr)^2,
    \qquad y \in \{-1, +1\},
 
-where for the CNN :math:`c` is its (linear) output and for the SNN it depends on ``loss``:
+where for the CNN :math:`c` is its raw (linear) output, clipped to [-1, 1] only in its
+command, and for the SNN it depends on ``loss``:
 
 * ``"spikes"`` (the paper's recipe): :math:`c = 2s - 1`, the remapped output spike, with
   the surrogate gradient through :math:`s`;
@@ -286,7 +287,7 @@ def _loss(model: nn.Module, output: Tensor, membranes: list[Tensor], labels: Ten
     pre-reset membranes (empty for the CNN)."""
     if isinstance(model, LidarSNN) and loss == "membrane":
         return torch.nn.functional.mse_loss(torch.tanh(torch.stack(membranes) - model.fc4_lif.threshold), labels)
-    return torch.nn.functional.mse_loss(model.command(output), labels)
+    return torch.nn.functional.mse_loss(model.command(output) if isinstance(model, LidarSNN) else output, labels)  # CNN: before the clip
 
 
 def train_run(
