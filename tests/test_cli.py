@@ -40,7 +40,7 @@ def test_inspect_table(tmp_path, capsys):
     assert main(["new", "lidar-cnn", "--seed", "3", "-o", str(tmp_path / "c.pt")]) == 0
     assert main(["inspect", str(tmp_path / "c.pt")]) == 0
     out = capsys.readouterr().out
-    assert "| conv1 " in out and "Tanh" in out and "totals: neurons" in out
+    assert "| conv1 " in out and "ReLU" in out and "Tanh" not in out and "totals: neurons" in out  # the CNN's output is linear
 
 
 def test_inspect_says_what_it_counts_in_one_number_format(tmp_path, capsys):
