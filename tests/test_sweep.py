@@ -79,6 +79,9 @@ def test_sweep_writes_runs_models_traces_and_summary(data_dir, tmp_path, counted
     per_alpha = json.loads((out / "summary.json").read_text())["welch_per_alpha"]
     assert [r["alpha"] for r in per_alpha] == [0.5, 1.0] and {"mse_p", "err_p", "err_snn_mean"} <= set(per_alpha[0])
     assert "Welch" in (out / "summary.md").read_text() and "every alpha vs CNN" in (out / "summary.md").read_text()
+    claims = pd.read_csv(files["claims_csv"], dtype={"gain": str})
+    assert len(claims) == 5 and json.loads((out / "summary.json").read_text())["claims"][0]["claim"] == claims["claim"][0]
+    assert "## The paper's claims" in (out / "summary.md").read_text() and "The paper&#x27;s claims" in files["html"].read_text()
     assert np.allclose((runs["error_rate_right"] + runs["error_rate_left"]) / 2, runs["error_rate"])
     assert summary["error_rate_right"].notna().all() and (summary["error_rate_std"] >= 0).all()
     counted.clear()
@@ -305,8 +308,8 @@ def test_the_reduced_sweep_summary_joins_accuracy_and_cost(deployed):
     assert "Accuracy and cost on each chip" in text and "| generic-core |" in text
     html = files["html"].read_text()
     assert html.count("data:image/png;base64,") == sum(1 for p in files.values() if p.suffix == ".png")
-    assert "every alpha vs CNN" in html  # chips, energy, configurations, best alpha, every alpha: five tables
-    assert_renders_cleanly(files["html"], images=sum(1 for p in files.values() if p.suffix == ".png"), tables=5)
+    assert "every alpha vs CNN" in html  # claims, chips, energy, configurations, best alpha, every alpha: six tables
+    assert_renders_cleanly(files["html"], images=sum(1 for p in files.values() if p.suffix == ".png"), tables=6)
 
 
 def test_a_finished_compile_is_not_redone_and_targets_can_be_added(deployed, small_data, tmp_path, monkeypatch):

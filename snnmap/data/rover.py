@@ -20,8 +20,9 @@ track 16 cm (a small hobby rover), so straight speed v0 = 0.207 m/s and in-place
 in-place turn rate without changing the straight speed: a skid-steered rover scrubs its
 tyres when it turns in place and turns slower than its wheel spacing says, as if its track
 were wider. The paper gives no turn rate; ``snnmap data generate --rover track=B`` changes
-it (the EKF's odometry and the operator's extrapolation use the same nominal b, so only the
-rover's dynamics change), and the README's calibration of the environment chooses one.
+it (the EKF's odometry and the operator's extrapolation read the same b, so they stay
+consistent with the rover and only its turn rate changes), and the README's calibration of
+the environment chooses one.
 
 Imperfections drawn per sequence (:class:`RoverVariation`): each true wheel radius is off
 its nominal by N(0, 1 %), the effective track is 2-10 % wider than nominal (tyre skid in

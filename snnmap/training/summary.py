@@ -28,7 +28,8 @@ and the compute-only and memory-inclusive estimates (the CNN's MAC energy). A ta
 refused the model has its one-line reason in ``reason``.
 
 Files (atomic): ``summary.csv`` (the configuration table), ``summary_chips.csv`` (the
-chip table), ``summary.json`` (``{"table": [...], "welch": [...], "chips": [...]}``),
+chip table), ``summary_claims.csv`` (the paper's claims checked, :mod:`snnmap.training.claims`),
+``summary.json`` (``{"table", "welch", "welch_per_alpha", "chips", "claims"}``, lists of records),
 ``summary.md`` (all as Markdown), ``summary.html`` (one self-contained page: the tables
 and every figure inlined, no network access needed) and the PNGs ``loss_vs_alpha.png``
 (Fig. 5, float and on-chip), ``mse_vs_energy.png`` (test MSE against energy per
@@ -131,7 +132,7 @@ def chip_table(runs: pd.DataFrame) -> pd.DataFrame:
     return table.sort_values(["_t", "_o", "gain", "alpha"]).drop(columns=["_o", "_t"]).reset_index(drop=True)
 
 
-def _stats(row: pd.Series, column: str) -> tuple[float, float]:
+def mean_std(row: pd.Series, column: str) -> tuple[float, float]:
     """(mean, sample std) of ``column`` in a :func:`summary_table` row."""
     mean = "error_rate" if column == "error_rate" else f"{column}_mean"
     return float(row[mean]), float(row[f"{column}_std"])
@@ -151,11 +152,11 @@ def welch_tests(table: pd.DataFrame) -> pd.DataFrame:
         for index, config in snn.iterrows():
             row = {"gain": gain, "alpha": config["alpha"], "best": index == best, "snn_n": int(config["runs"])}
             for prefix, column in TESTED:
-                mean, std = _stats(config, column)
+                mean, std = mean_std(config, column)
                 row.update({f"{prefix}_snn_mean": mean, f"{prefix}_snn_std": std})
                 if len(cnn):
                     c = cnn.iloc[0]
-                    cnn_mean, cnn_std = _stats(c, column)
+                    cnn_mean, cnn_std = mean_std(c, column)
                     t, p = welch(mean, std, int(config["runs"]), cnn_mean, cnn_std, int(c["runs"]))
                     row.update({"cnn_n": int(c["runs"]), f"{prefix}_cnn_mean": cnn_mean, f"{prefix}_cnn_std": cnn_std, f"{prefix}_t": t, f"{prefix}_p": p})
             rows.append(row)
@@ -185,17 +186,23 @@ def write_summary(results: str | os.PathLike) -> dict[str, Path]:
     table = summary_table(runs)
     tests, per_alpha = welch_table(table), welch_tests(table)
     chips = chip_table(runs)
+    from snnmap.training.claims import check_claims
+
+    claims = check_claims(table)
     files = {}
     text = table.to_csv(index=False, float_format="%.6g")
     atomic_write(results / "summary.csv", lambda h: h.write(text), mode="w")
     chips_text = chips.to_csv(index=False, float_format="%.6g")
     atomic_write(results / "summary_chips.csv", lambda h: h.write(chips_text), mode="w")
+    claims_text = claims.to_csv(index=False, float_format="%.6g")
+    atomic_write(results / "summary_claims.csv", lambda h: h.write(claims_text), mode="w")
     payload = {name: json.loads(frame.to_json(orient="records"))
-               for name, frame in (("table", table), ("welch", tests), ("welch_per_alpha", per_alpha), ("chips", chips))}
+               for name, frame in (("table", table), ("welch", tests), ("welch_per_alpha", per_alpha), ("chips", chips), ("claims", claims))}
     atomic_write(results / "summary.json", lambda h: h.write(json.dumps(payload, indent=2) + "\n"), mode="w")
-    atomic_write(results / "summary.md", lambda h: h.write(markdown(table, tests, chips, per_alpha)), mode="w")
+    atomic_write(results / "summary.md", lambda h: h.write(markdown(table, tests, chips, per_alpha, claims)), mode="w")
     files.update({k: results / f"summary.{k}" for k in ("csv", "json", "md")})
     files["chips_csv"] = results / "summary_chips.csv"
+    files["claims_csv"] = results / "summary_claims.csv"
     files["loss_vs_alpha"] = plot_loss(table, results / "loss_vs_alpha.png", chips)
     if len(chips):
         files["mse_vs_energy"] = plot_mse_energy(chips, results / "mse_vs_energy.png")
@@ -208,7 +215,7 @@ def write_summary(results: str | os.PathLike) -> dict[str, Path]:
     from snnmap.training.html import write_page
 
     figures = {k: v for k, v in files.items() if v.suffix == ".png"}
-    files["html"] = write_page(results / "summary.html", "snnmap sweep summary", _html_sections(table, tests, chips, per_alpha), figures)
+    files["html"] = write_page(results / "summary.html", "snnmap sweep summary", _html_sections(table, tests, chips, per_alpha, claims), figures)
     return files
 
 
@@ -232,9 +239,14 @@ PER_ALPHA_NOTE = ("Per gain and alpha, the SNN against the CNN on the same folds
                   "lowest mean test MSE.")
 
 
+CLAIMS_TITLE = "The paper's claims"
+CLAIMS_NOTE = ("Each of the paper's three claims against this sweep, per gain (snnmap.training.claims): the published figure, the "
+               "measured one, the rule that decides it, Welch's t and p where a test decides it, and the verdict.")
+
+
 def _html_sections(table: pd.DataFrame, tests: pd.DataFrame, chips: pd.DataFrame,
-                   per_alpha: pd.DataFrame | None = None) -> list[tuple[str, str, pd.DataFrame]]:
-    sections = []
+                   per_alpha: pd.DataFrame | None = None, claims: pd.DataFrame | None = None) -> list[tuple[str, str, pd.DataFrame]]:
+    sections = [(CLAIMS_TITLE, CLAIMS_NOTE, claims)] if claims is not None and len(claims) else []
     if len(chips):
         sections.append(("Accuracy and cost on each chip", CHIP_NOTE, chips[list(CHIP_MD_COLUMNS)]))
         sections.append(("Energy per inference by term (pJ per frame, means over folds)", "", chips[list(CHIP_ENERGY_COLUMNS)]))
@@ -252,9 +264,10 @@ def _test_line(row: pd.Series, prefix: str, label: str) -> str:
             f"{row[f'{prefix}_cnn_std']:.3g}: t = {row[f'{prefix}_t']:.4g}, p = {row[f'{prefix}_p']:.4g}")
 
 
-def markdown(table: pd.DataFrame, tests: pd.DataFrame, chips: pd.DataFrame | None = None, per_alpha: pd.DataFrame | None = None) -> str:
-    """The configuration table, the t-test lines, (with ``per_alpha``) the per-alpha tests and
-    (with ``chips``) the chip tables as Markdown."""
+def markdown(table: pd.DataFrame, tests: pd.DataFrame, chips: pd.DataFrame | None = None, per_alpha: pd.DataFrame | None = None,
+             claims: pd.DataFrame | None = None) -> str:
+    """The configuration table, the t-test lines, (with ``per_alpha``) the per-alpha tests,
+    (with ``claims``) the paper's claims and (with ``chips``) the chip tables as Markdown."""
     lines = ["# Sweep summary", "", "Test MSE and sign-error rate over the cross-validation folds (std: sample, ddof=1); rates per output",
              "channel and frame; synaptic ops per frame: SNN SOPs, CNN MACs (FC2 excluded, its MACs listed apart).", "",
              _md(table), "", "## Welch's t-test, best alpha vs CNN", ""]
@@ -267,6 +280,8 @@ def markdown(table: pd.DataFrame, tests: pd.DataFrame, chips: pd.DataFrame | Non
             lines.append(f"- gain {row['gain']}: best alpha {row['best_alpha']:g}; no t-test (needs the CNN and at least 2 runs each)")
     if per_alpha is not None and len(per_alpha):
         lines += ["", f"## {PER_ALPHA_TITLE}", "", PER_ALPHA_NOTE, "", _md(per_alpha)]
+    if claims is not None and len(claims):
+        lines += ["", f"## {CLAIMS_TITLE}", "", CLAIMS_NOTE, "", _md(claims)]
     if chips is not None and len(chips):
         lines += ["", "## Accuracy and cost on each chip", "", CHIP_NOTE, "", _md(chips[list(CHIP_MD_COLUMNS)]), "",
                   "## Energy per inference by term (pJ per frame, means over folds)", "", _md(chips[list(CHIP_ENERGY_COLUMNS)])]
