@@ -52,6 +52,7 @@ def test_claims_the_sweep_cannot_decide_are_not_measured():
     assert "alpha 1 not in the sweep" in claims.iloc[2]["measured"] and "no CNN" in claims.iloc[3]["measured"]
     one_fold = check_claims(table({0.6: (0.1, np.nan), 1.0: (0.3, np.nan)}, runs=1))
     assert verdicts(one_fold) == ["yes", "not measured", "yes", "not measured", "not measured"]
+    assert not one_fold["measured"].str.contains("nan").any()
     assert check_claims(table({}, cnn=(0.1, 0.01))).empty
 
 

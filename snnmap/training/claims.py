@@ -72,7 +72,8 @@ def _stats(row: pd.Series, metric: str) -> tuple[float, float, int]:
 def _ms(stats: tuple[float, float, int], percent: bool = False) -> str:
     mean, std, n = stats
     scale, unit = (100.0, " %") if percent else (1.0, "")
-    return f"{mean * scale:.3g} +- {std * scale:.2g}{unit} (n={n})"
+    spread = f" +- {std * scale:.2g}" if math.isfinite(std) else ""
+    return f"{mean * scale:.3g}{spread}{unit} (n={n})"
 
 
 def _row(gain: str, claim: str, paper: str, measured: str, rule: str, t: float = math.nan, p: float = math.nan, holds: str = "not measured") -> dict:
@@ -124,8 +125,9 @@ def _gain_claims(gain: str, snn: pd.DataFrame, cnn: pd.Series | None, paper: Pap
         t, p = welch(*snn_stats, *cnn_stats)
         low, high = difference_interval(*snn_stats, *cnn_stats)
         scale = 100.0 if percent else 1.0
-        measured = (f"SNN {_ms(snn_stats, percent)} vs CNN {_ms(cnn_stats, percent)}; difference 95 % CI "
-                    f"[{low * scale:+.3g}, {high * scale:+.3g}]{' points' if percent else ''}")
+        measured = f"SNN {_ms(snn_stats, percent)} vs CNN {_ms(cnn_stats, percent)}"
+        if math.isfinite(low):
+            measured += f"; difference 95 % CI [{low * scale:+.3g}, {high * scale:+.3g}]{' points' if percent else ''}"
         rows.append(_row(gain, claim, published, measured, rule, t, p, _verdict(p >= paper.significance, p)))
     return rows
 
