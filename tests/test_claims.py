@@ -44,6 +44,7 @@ def test_a_flat_curve_and_a_better_cnn_fail_the_claims():
 def test_an_optimum_elsewhere_that_alpha_0_6_cannot_be_told_from_is_unresolved():
     claims = check_claims(table({0.2: (0.10, 0.04), 0.6: (0.11, 0.04), 1.0: (0.3, 0.05)}))
     assert verdicts(claims)[:3] == ["unresolved", "yes", "yes"] and claims.iloc[0]["p"] > 0.05
+    assert "the lowest alpha swept" in claims.iloc[0]["measured"]
 
 
 def test_claims_the_sweep_cannot_decide_are_not_measured():

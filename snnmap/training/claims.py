@@ -89,15 +89,16 @@ def _gain_claims(gain: str, snn: pd.DataFrame, cnn: pd.Series | None, paper: Pap
 
     claim, rule = "optimum near alpha 0.6", f"best alpha within {paper.near:g} of {paper.best_alpha:g}; else unresolved if alpha {paper.best_alpha:g} is not significantly worse"
     measured = f"best alpha {best_alpha:g}: {_ms(best_stats)}"
+    location = measured + _edge(best_alpha, snn["alpha"].astype(float))
     if abs(best_alpha - paper.best_alpha) <= paper.near + 1e-9:
-        rows.append(_row(gain, claim, f"alpha {paper.best_alpha:g}", measured, rule, holds="yes"))
+        rows.append(_row(gain, claim, f"alpha {paper.best_alpha:g}", location, rule, holds="yes"))
     elif round(paper.best_alpha, 9) in at and enough:
         mid = _stats(at[round(paper.best_alpha, 9)], "test_mse")
         t, p = welch(*mid, *best_stats)
         verdict = "unresolved" if p >= paper.significance else "no"
-        rows.append(_row(gain, claim, f"alpha {paper.best_alpha:g}", f"{measured}; alpha {paper.best_alpha:g}: {_ms(mid)}", rule, t, p, verdict))
+        rows.append(_row(gain, claim, f"alpha {paper.best_alpha:g}", f"{location}; alpha {paper.best_alpha:g}: {_ms(mid)}", rule, t, p, verdict))
     else:
-        rows.append(_row(gain, claim, f"alpha {paper.best_alpha:g}", measured, rule, holds="no" if enough else "not measured"))
+        rows.append(_row(gain, claim, f"alpha {paper.best_alpha:g}", location, rule, holds="no" if enough else "not measured"))
 
     t, p = welch(*best_stats, *paper.snn_mse) if enough else (math.nan, math.nan)
     rows.append(_row(gain, "minimum test MSE", _ms(paper.snn_mse), measured, f"Welch against the published figure, p >= {paper.significance:g}",
@@ -130,6 +131,15 @@ def _gain_claims(gain: str, snn: pd.DataFrame, cnn: pd.Series | None, paper: Pap
             measured += f"; difference 95 % CI [{low * scale:+.3g}, {high * scale:+.3g}]{' points' if percent else ''}"
         rows.append(_row(gain, claim, published, measured, rule, t, p, _verdict(p >= paper.significance, p)))
     return rows
+
+
+def _edge(best_alpha: float, alphas: pd.Series) -> str:
+    """A note when the optimum is at the end of the swept range, where the curve's minimum may lie beyond it."""
+    if len(alphas) < 2:
+        return ""
+    if best_alpha == alphas.min():
+        return " (the lowest alpha swept: the minimum may lie below it)"
+    return " (the highest alpha swept)" if best_alpha == alphas.max() else ""
 
 
 def _verdict(holds: bool, p: float) -> str:
