@@ -7,7 +7,8 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from snnmap.training.claims import CLAIM_COLUMNS, check_claims, difference_interval
+from snnmap.training.claims import CLAIM_COLUMNS, check_claims
+from snnmap.training.stats import difference_interval
 
 
 def table(snn: dict[float, tuple[float, float]], cnn: tuple[float, float] | None = (0.091, 0.034), runs: int = 5,

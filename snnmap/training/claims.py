@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import pandas as pd
 
-from snnmap.training.summary import mean_std, welch
+from snnmap.training.stats import difference_interval, mean_std, welch
 
 CLAIM_COLUMNS = ("gain", "claim", "paper", "measured", "rule", "t", "p", "holds")
 
@@ -49,20 +49,6 @@ class PaperFigures:
 
 
 PAPER = PaperFigures()
-
-
-def difference_interval(mean1: float, std1: float, n1: int, mean2: float, std2: float, n2: int, level: float = 0.95) -> tuple[float, float]:
-    """The Welch confidence interval of ``mean1 - mean2`` (module doc); NaN without 2 runs each."""
-    from scipy.stats import t as student
-
-    if min(n1, n2) < 2:
-        return math.nan, math.nan
-    a, b = std1**2 / n1, std2**2 / n2
-    if a + b == 0:
-        return mean1 - mean2, mean1 - mean2
-    dof = (a + b) ** 2 / (a**2 / (n1 - 1) + b**2 / (n2 - 1))
-    half = float(student.ppf(0.5 + level / 2, dof)) * math.sqrt(a + b)
-    return mean1 - mean2 - half, mean1 - mean2 + half
 
 
 def _stats(row: pd.Series, metric: str) -> tuple[float, float, int]:

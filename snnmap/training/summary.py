@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import os
 import zipfile
 from pathlib import Path
@@ -52,20 +51,12 @@ import pandas as pd
 
 from snnmap.atomic import atomic_write
 from snnmap.errors import SnnmapError
+from snnmap.training.claims import check_claims
+from snnmap.training.stats import mean_std, welch
 
 _MEANS = ("spurious_rate", "missed_rate", "error_rate", "synaptic_ops_per_frame", "fc2_macs_per_frame", "elapsed_s")
 _LATER_MEANS = ("error_rate_right", "error_rate_left", "baseline_mse")  # absent from older tables
 TESTED = (("mse", "test_mse"), ("err", "error_rate"))  # (prefix in the Welch tables, the runs' column)
-
-
-def welch(mean1: float, std1: float, n1: int, mean2: float, std2: float, n2: int) -> tuple[float, float]:
-    """Welch's t and two-sided p from summary statistics (sample standard deviations)."""
-    from scipy.stats import ttest_ind_from_stats
-
-    if min(n1, n2) < 2 or not all(math.isfinite(x) for x in (std1, std2)) or std1 == std2 == 0:
-        return math.nan, math.nan
-    result = ttest_ind_from_stats(mean1, std1, n1, mean2, std2, n2, equal_var=False)
-    return float(result.statistic), float(result.pvalue)
 
 
 def training_runs(runs: pd.DataFrame) -> pd.DataFrame:
@@ -132,12 +123,6 @@ def chip_table(runs: pd.DataFrame) -> pd.DataFrame:
     return table.sort_values(["_t", "_o", "gain", "alpha"]).drop(columns=["_o", "_t"]).reset_index(drop=True)
 
 
-def mean_std(row: pd.Series, column: str) -> tuple[float, float]:
-    """(mean, sample std) of ``column`` in a :func:`summary_table` row."""
-    mean = "error_rate" if column == "error_rate" else f"{column}_mean"
-    return float(row[mean]), float(row[f"{column}_std"])
-
-
 def welch_tests(table: pd.DataFrame) -> pd.DataFrame:
     """Every SNN configuration against the CNN, on the test MSE and on the sign-error rate.
 
@@ -185,17 +170,11 @@ def write_summary(results: str | os.PathLike) -> dict[str, Path]:
     runs = read_runs(results)
     table = summary_table(runs)
     tests, per_alpha = welch_table(table), welch_tests(table)
-    chips = chip_table(runs)
-    from snnmap.training.claims import check_claims
-
-    claims = check_claims(table)
+    chips, claims = chip_table(runs), check_claims(table)
     files = {}
-    text = table.to_csv(index=False, float_format="%.6g")
-    atomic_write(results / "summary.csv", lambda h: h.write(text), mode="w")
-    chips_text = chips.to_csv(index=False, float_format="%.6g")
-    atomic_write(results / "summary_chips.csv", lambda h: h.write(chips_text), mode="w")
-    claims_text = claims.to_csv(index=False, float_format="%.6g")
-    atomic_write(results / "summary_claims.csv", lambda h: h.write(claims_text), mode="w")
+    for name, frame in (("summary.csv", table), ("summary_chips.csv", chips), ("summary_claims.csv", claims)):
+        text = frame.to_csv(index=False, float_format="%.6g")
+        atomic_write(results / name, lambda h, text=text: h.write(text), mode="w")
     payload = {name: json.loads(frame.to_json(orient="records"))
                for name, frame in (("table", table), ("welch", tests), ("welch_per_alpha", per_alpha), ("chips", chips), ("claims", claims))}
     atomic_write(results / "summary.json", lambda h: h.write(json.dumps(payload, indent=2) + "\n"), mode="w")

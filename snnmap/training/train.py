@@ -285,9 +285,11 @@ def _match_output_prior(model: LidarSNN, lidar: Tensor, kinematics: Tensor, prio
 def _loss(model: nn.Module, output: Tensor, membranes: list[Tensor], labels: Tensor, loss: str) -> Tensor:
     """The training loss of the module doc; ``membranes`` are the SNN output's per-step
     pre-reset membranes (empty for the CNN)."""
-    if isinstance(model, LidarSNN) and loss == "membrane":
+    if not isinstance(model, LidarSNN):
+        return torch.nn.functional.mse_loss(output, labels)  # the CNN's raw output, before its command's clip
+    if loss == "membrane":
         return torch.nn.functional.mse_loss(torch.tanh(torch.stack(membranes) - model.fc4_lif.threshold), labels)
-    return torch.nn.functional.mse_loss(model.command(output) if isinstance(model, LidarSNN) else output, labels)  # CNN: before the clip
+    return torch.nn.functional.mse_loss(model.command(output), labels)
 
 
 def train_run(
