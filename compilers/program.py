@@ -27,7 +27,7 @@ from snnmap.errors import SnnmapError
 from snnmap.hw_models.target import Core, Target, target_from_data, target_to_data
 
 FORMAT = "snnmap-program"
-VERSION = 2  # 2: a weight exponent per synapse (synapse_shift) instead of one per population
+VERSION = 3  # 2: a weight exponent per synapse (synapse_shift) instead of one per population; 3: json_sha256 required
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,7 +176,7 @@ def load_program(path: str | os.PathLike) -> Program:
     path = Path(path)
     if path.is_dir():
         path = path / "program.json"
-    document, arrays = read_bundle(path, FORMAT, (1, VERSION))
+    document, arrays = read_bundle(path, FORMAT, (1, 2, VERSION), unchecked=(1, 2))
     try:
         if document["version"] == 1:
             document, arrays = _from_version_1(document, arrays)

@@ -193,7 +193,7 @@ class QGraph(_Network):
 
 
 QGRAPH_FORMAT = "snnmap-qgraph"
-QGRAPH_VERSION = 1
+QGRAPH_VERSION = 2  # 2: json_sha256 required
 _PROJECTION_ARRAYS = ("weight", "src_index")
 
 
@@ -224,7 +224,7 @@ def save_qgraph(qgraph: QGraph, path) -> None:
 
 def load_qgraph(path) -> QGraph:
     """Read a QGraph written by :func:`save_qgraph`."""
-    document, arrays = read_bundle(path, QGRAPH_FORMAT, (QGRAPH_VERSION,))
+    document, arrays = read_bundle(path, QGRAPH_FORMAT, (1, QGRAPH_VERSION), unchecked=(1,))
     try:
         populations = {
             d["name"]: QPopulation(d["name"], tuple(d["shape"]), d["kind"], d["decay"], arrays[f"pop/{d['name']}/threshold"],

@@ -1,14 +1,17 @@
 """Declared constraints for the frozen target dataclasses, checked when an instance is built.
 
-A field declares its allowed values with `bounded(lo, hi)` (ints and floats) or through a
-`Literal[...]` annotation; `check_fields(obj)` enforces types (a bool is never an int or a
-float, an int is accepted for a float), ranges and choices, and raises `FieldError`.
+A numeric field declares its allowed values with `bounded(lo, hi)`, both bounds finite, so every
+number of a target is finite and bounded; other fields through a `Literal[...]` annotation.
+`check_fields(obj)` enforces types (a bool is never an int or a float, an int is accepted for a
+float, a float never for an int), ranges and choices, and raises `FieldError`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import math
+import re
 import typing
 from typing import Any, Literal
 
@@ -19,7 +22,7 @@ class FieldError(SnnmapError):
     """A field value that violates its declared constraint.
 
     `key` is the field name, `problem` the rest of the one-line message
-    (for example ``= 0 is out of range; use an integer >= 1``).
+    (for example ``= 0 is out of range; use an integer in 1..32``).
     """
 
     def __init__(self, owner: str, key: str, problem: str) -> None:
@@ -28,10 +31,26 @@ class FieldError(SnnmapError):
         super().__init__(f"{owner}.{key} {problem}")
 
 
-def bounded(lo: float | None = None, hi: float | None = None, default: Any = dataclasses.MISSING) -> Any:
-    """A dataclass field whose value must lie in [lo, hi] (None: unbounded on that side),
+def bounded(lo: float, hi: float, default: Any = dataclasses.MISSING) -> Any:
+    """A dataclass field whose value must lie in [lo, hi], finite bounds with lo <= hi;
     optional in target files when it has a ``default``."""
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+        raise ValueError(f"bounded({lo!r}, {hi!r}): the bounds must be finite with lo <= hi")
     return dataclasses.field(default=default, metadata={"lo": lo, "hi": hi})
+
+
+def number(x: float) -> str:
+    """A bound as a message writes it: ``0``, ``1e6``, ``1e-6``, ``4294967296``."""
+    if type(x) is int:
+        return str(x)
+    short = f"{x:g}"
+    text = short if float(short) == x else repr(x)
+    return re.sub(r"e\+?(-?)0*(?=\d)", r"e\1", text)
+
+
+def in_range(x: float, lo: float, hi: float) -> bool:
+    """Whether ``x`` is a number in [lo, hi]; nan never is."""
+    return lo <= x <= hi
 
 
 def toml_repr(value: object) -> str:
@@ -70,16 +89,14 @@ def allowed(cls: type, name: str) -> str:
         return "true or false"
     if hint is str:
         return "a string"
+    lo, hi = bounds(cls, name)
+    return f"{'an integer' if hint is int else 'a finite number'} in {number(lo)}..{number(hi)}"
+
+
+def bounds(cls: type, name: str) -> tuple[float, float]:
+    """The declared [lo, hi] of the numeric field `name` of `cls`; KeyError if it declares none."""
     meta = next(f.metadata for f in dataclasses.fields(cls) if f.name == name)
-    lo, hi = meta.get("lo"), meta.get("hi")
-    noun = "an integer" if hint is int else "a number"
-    if lo is not None and hi is not None:
-        return f"{noun} in {lo}..{hi}"
-    if lo is not None:
-        return f"{noun} >= {lo}"
-    if hi is not None:
-        return f"{noun} <= {hi}"
-    return noun
+    return meta["lo"], meta["hi"]
 
 
 def _problem(cls: type, name: str, value: object) -> str | None:
@@ -97,11 +114,8 @@ def _problem(cls: type, name: str, value: object) -> str | None:
         ok_type = type(value) is hint
     if not ok_type:
         return f"= {toml_repr(value)} has type {toml_type(value)}; use {want}"
-    if hint in (int, float):
-        meta = next(f.metadata for f in dataclasses.fields(cls) if f.name == name)
-        lo, hi = meta.get("lo"), meta.get("hi")
-        if value != value or (lo is not None and value < lo) or (hi is not None and value > hi):
-            return f"= {toml_repr(value)} is out of range; use {want}"
+    if hint in (int, float) and not in_range(value, *bounds(cls, name)):
+        return f"= {toml_repr(value)} is out of range; use {want}"
     return None
 
 

@@ -192,7 +192,11 @@ class NeuronParams:
 
 @dataclass(frozen=True)
 class NeuronSpec:
-    """A target's integer neuron format and semantics (see the module docstring). Constants only."""
+    """A target's integer neuron format and semantics (see the module docstring). Constants only.
+
+    Widths stop at 32 bits (decay_bits at 24), so the leak's product v*d stays below 2**55, exact
+    in int64; the quantizer keeps a layer's summed input below 2**53, exact in float64.
+    """
 
     weight_bits: int = bounded(1, 32)
     state_bits: int = bounded(2, 32)

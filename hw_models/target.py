@@ -33,11 +33,19 @@ from typing import Any, Literal
 import numpy as np
 
 from snnmap.errors import SnnmapError
-from snnmap.hw_models._fields import FieldError, allowed, bounded, check_fields, toml_repr, toml_type
+from snnmap.hw_models._fields import FieldError, allowed, bounded, check_fields, in_range, number, toml_repr, toml_type
 from snnmap.hw_models.neuron import NeuronSpec
 
 _TARGETS_PACKAGE = "snnmap.hw_models.targets"
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+
+# Physical ranges of the [energy] and [timing] numbers: generous for any chip, and far below where
+# a report's float64 products of them with event counts, and their sums, could overflow.
+_PJ = (0.0, 1e6)  # one operation's energy, up to 1 uJ
+_MW = (0.0, 1e6)  # a system's static power, up to 1 kW
+_NS = (0.0, 1e9)  # one operation's or one barrier's time, up to 1 s
+_MHZ = (1e-6, 1e6)  # the reporting clock, 1 Hz to 1 THz
+_TILES = (1, 1 << 32)  # tile counts of the barrier model
 
 
 @dataclass(frozen=True)
@@ -169,13 +177,16 @@ class CoreGroup:
     """`count` cores of one kind on every chip; a chip's groups fill its core indices in order."""
 
     name: str
-    count: int
+    count: int = bounded(1, 1 << 24)
     core: Core
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclass(frozen=True)
 class Energy:
-    """Energy per operation in pJ and static power in mW.
+    """Energy per operation in pJ (0..1e6) and static power in mW (0..1e6).
 
     mac_pj and ac_pj are the conventional-arithmetic figures used for the CNN comparison.
     spike_packet_pj is charged per packet (one per spike and destination core, SANA-FE's
@@ -183,24 +194,42 @@ class Energy:
     SANA-FE's soma ``energy_spike_out``.
     """
 
-    synaptic_op_pj: float = bounded(0.0)
-    neuron_update_active_pj: float = bounded(0.0)
-    neuron_update_inactive_pj: float = bounded(0.0)
-    spike_packet_pj: float = bounded(0.0)
-    hop_east_west_pj: float = bounded(0.0)
-    hop_north_south_pj: float = bounded(0.0)
-    static_power_mw: float = bounded(0.0)
-    mac_pj: float = bounded(0.0)
-    ac_pj: float = bounded(0.0)
-    spike_generated_pj: float = bounded(0.0, default=0.0)
+    synaptic_op_pj: float = bounded(*_PJ)
+    neuron_update_active_pj: float = bounded(*_PJ)
+    neuron_update_inactive_pj: float = bounded(*_PJ)
+    spike_packet_pj: float = bounded(*_PJ)
+    hop_east_west_pj: float = bounded(*_PJ)
+    hop_north_south_pj: float = bounded(*_PJ)
+    static_power_mw: float = bounded(*_MW)
+    mac_pj: float = bounded(*_PJ)
+    ac_pj: float = bounded(*_PJ)
+    spike_generated_pj: float = bounded(*_PJ, default=0.0)
 
     def __post_init__(self) -> None:
         check_fields(self)
 
 
+_BARRIER_FIX = (f"write [[tiles, ns], ...] with tiles whole numbers in {_TILES[0]}..{_TILES[1]} ascending from 1 "
+                f"and ns finite numbers in {number(_NS[0])}..{number(_NS[1])}")
+
+
+def _barrier_pairs(table: object) -> tuple[tuple[int, float], ...]:
+    """``table`` as (tiles, ns) pairs; FieldError naming the first entry out of range, or the table if it is no such list."""
+    if not isinstance(table, (list, tuple)) or not all(isinstance(e, (list, tuple)) and len(e) == 2 for e in table):
+        raise FieldError("Timing", "barrier_table", f"is not a table of (tiles, ns) pairs; {_BARRIER_FIX}")
+    for i, (tiles, ns) in enumerate(table):
+        number_ok = isinstance(ns, (int, float)) and not isinstance(ns, bool)
+        if type(tiles) is not int or not in_range(tiles, *_TILES) or not number_ok or not in_range(ns, *_NS):
+            raise FieldError("Timing", "barrier_table", f"entry {i} = [{toml_repr(tiles)}, {toml_repr(ns)}] is out of range; {_BARRIER_FIX}")
+    tiles = [t for t, _ in table]
+    if tiles != sorted(set(tiles)) or (tiles and tiles[0] != 1):
+        raise FieldError("Timing", "barrier_table", f"tiles {tiles} are not strictly ascending from 1; {_BARRIER_FIX}")
+    return tuple((t, float(ns)) for t, ns in table)
+
+
 @dataclass(frozen=True)
 class Timing:
-    """Time per operation in ns, a clock for converting to cycles, and a barrier model.
+    """Time per operation in ns (0..1e9), a clock in MHz (1e-6..1e6) for converting to cycles, and a barrier model.
 
     barrier_model "linear": barrier_ns(t) interpolates linearly between barrier_min_ns at 1
     tile and barrier_max_ns at barrier_max_tiles tiles and extrapolates beyond;
@@ -220,19 +249,19 @@ class Timing:
     The three per-event times and link_buffer_packets default to 0.
     """
 
-    clock_mhz: float = bounded(1e-6)
-    synaptic_op_ns: float = bounded(0.0)
-    neuron_update_ns: float = bounded(0.0)
-    spike_packet_ns: float = bounded(0.0)
-    hop_east_west_ns: float = bounded(0.0)
-    hop_north_south_ns: float = bounded(0.0)
+    clock_mhz: float = bounded(*_MHZ)
+    synaptic_op_ns: float = bounded(*_NS)
+    neuron_update_ns: float = bounded(*_NS)
+    spike_packet_ns: float = bounded(*_NS)
+    hop_east_west_ns: float = bounded(*_NS)
+    hop_north_south_ns: float = bounded(*_NS)
     barrier_model: Literal["linear", "constant", "table"]
-    barrier_min_ns: float = bounded(0.0)
-    barrier_max_ns: float = bounded(0.0)
-    barrier_max_tiles: int = bounded(1, 1 << 32)
-    neuron_update_active_ns: float = bounded(0.0, default=0.0)
-    spike_generated_ns: float = bounded(0.0, default=0.0)
-    message_in_ns: float = bounded(0.0, default=0.0)
+    barrier_min_ns: float = bounded(*_NS)
+    barrier_max_ns: float = bounded(*_NS)
+    barrier_max_tiles: int = bounded(*_TILES)
+    neuron_update_active_ns: float = bounded(*_NS, default=0.0)
+    spike_generated_ns: float = bounded(*_NS, default=0.0)
+    message_in_ns: float = bounded(*_NS, default=0.0)
     step_model: Literal["waves", "core_pipelines", "message_fifo"] = "waves"
     barrier_table: tuple[tuple[int, float], ...] = ()
     link_buffer_packets: int = bounded(0, 1 << 20, default=0)
@@ -246,20 +275,10 @@ class Timing:
                 f"= {self.barrier_max_ns} is below barrier_min_ns = {self.barrier_min_ns}; "
                 "use a value >= barrier_min_ns",
             )
-        table = self.barrier_table
-        fix = "write [[tiles, ns], ...] with whole tiles ascending from 1 and ns >= 0"
-        try:
-            pairs = tuple((entry[0], entry[1]) for entry in table) if isinstance(table, (list, tuple)) else None
-        except (TypeError, IndexError, KeyError):
-            pairs = None
-        ok = pairs is not None and all(
-            len(entry) == 2 and type(t) is int and t >= 1 and isinstance(ns, (int, float)) and not isinstance(ns, bool) and ns >= 0
-            for entry, (t, ns) in zip(table, pairs))
-        if not ok or [t for t, _ in pairs] != sorted({t for t, _ in pairs}) or (pairs and pairs[0][0] != 1):
-            raise FieldError("Timing", "barrier_table", f"is not a table of (tiles, ns) pairs; {fix}")
-        object.__setattr__(self, "barrier_table", tuple((int(t), float(ns)) for t, ns in pairs))
+        pairs = _barrier_pairs(self.barrier_table)
+        object.__setattr__(self, "barrier_table", pairs)
         if self.barrier_model == "table" and not pairs:
-            raise FieldError("Timing", "barrier_table", f"is empty but barrier_model = \"table\"; {fix}")
+            raise FieldError("Timing", "barrier_table", f"is empty but barrier_model = \"table\"; {_BARRIER_FIX}")
 
     def barrier_ns(self, tiles: int) -> float:
         """Barrier time of one timestep across `tiles` (>= 1) participating tiles."""
@@ -471,7 +490,7 @@ def _describe(prefix: str, key: str) -> str:
     if ".memory[" in prefix:
         return allowed(WeightMemory, key)
     if prefix.startswith("core_group["):
-        return "the group's name, a string" if key == "name" else "its number of cores, an integer >= 1"
+        return "the group's name, a string" if key == "name" else f"its number of cores, {allowed(CoreGroup, key)}"
     return allowed(_SECTIONS[prefix[:-1]], key)
 
 
@@ -545,11 +564,11 @@ def _group(where: str, i: int, entry: dict[str, Any], core: dict[str, Any]) -> C
     _check_keys(where, f"{label}.", entry, [*_GROUP_KEYS, *core_keys], tuple(core_keys))
     if not isinstance(entry["name"], str) or not _NAME.fullmatch(entry["name"]):
         raise SnnmapError(f"{where}: {label}.name = {toml_repr(entry['name'])} is not a valid group name; use letters, digits, '.', '_' or '-'")
-    count = entry["count"]
-    if type(count) is not int or count < 1:
-        raise SnnmapError(f"{where}: {label}.count = {toml_repr(count)} is not allowed; use an integer >= 1")
     merged = {**core, **{k: v for k, v in entry.items() if k not in _GROUP_KEYS}}
-    return CoreGroup(entry["name"], count, _section(where, label, Core, merged))
+    try:
+        return CoreGroup(entry["name"], entry["count"], _section(where, label, Core, merged))
+    except FieldError as exc:
+        raise SnnmapError(f"{where}: {label}.{exc.key} {exc.problem}") from None
 
 
 def target_to_data(target: Target) -> dict[str, Any]:

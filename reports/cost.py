@@ -55,11 +55,13 @@ counters split by the populations' neurons on it. Both are exact whenever a core
 neurons of one population only, and layer sums always equal the totals.
 
 JSON schema (``report.to_json()``, ``report.json``): ``schema`` = "snnmap-report",
-``version`` = 1, ``model`` {name, alpha, gain, source, snnmap_version}, ``target`` {name,
+``version`` = 2, ``model`` {name, alpha, gain, source, snnmap_version}, ``target`` {name,
 description, origin}, ``totals`` (below), ``comparison`` (records: estimate, cnn_pj,
 snn_pj, cnn_over_snn, basis), ``sources`` {figure path: citation}, ``layers``, ``cores`` and
 ``waves`` (records with the columns of :data:`LAYER_COLUMNS`, :data:`CORE_COLUMNS` and
-:data:`WAVE_COLUMNS`).
+:data:`WAVE_COLUMNS`), and ``json_sha256``, the SHA-256 of the rest as canonical JSON
+(:func:`snnmap.bundle.document_sha256`): an edited or damaged report is refused on load.
+Version 1, the same without the checksum, still loads, unchecked.
 
 Waves (``report.waves``, :func:`wave_busy_cycles`): one row per wave of the simulator's step,
 wave 0 the input spikes and dense inputs, wave k the k-th population, as
@@ -160,6 +162,7 @@ import numpy as np
 import pandas as pd
 
 from snnmap.atomic import atomic_write
+from snnmap.bundle import document_sha256
 from snnmap.compilers.program import Program
 from snnmap.compilers.routing import route
 from snnmap.encoding import quantize_input
@@ -168,7 +171,7 @@ from snnmap.hw_models.target import Energy, Target, Timing
 from snnmap.sim.engine import Trace
 
 FORMAT = "snnmap-report"
-VERSION = 1
+VERSION = 2  # 2: the json_sha256 checksum, required
 SRAM_READ_PJ = 20.0  # Horowitz ISSCC 2014: 64-bit read from a 32 KB SRAM array
 SRAM_READ_BITS = 64
 CNN_WEIGHT_BITS = 32
@@ -831,13 +834,15 @@ def write_report(report: CostReport, outdir: str | os.PathLike) -> Path:
         raise SnnmapError(f"report folder {outdir} is a file; pass a folder path for the report")
     report.to_csv(outdir)
     atomic_write(outdir / "report.md", lambda handle: handle.write(report.to_markdown()), "w")
-    text = json.dumps(report.to_json(), indent=1, allow_nan=False)
+    document = report.to_json()
+    text = json.dumps({**document, "json_sha256": document_sha256(document)}, indent=1, allow_nan=False)
     atomic_write(outdir / "report.json", lambda handle: handle.write(text + "\n"), "w")
     return outdir
 
 
 def load_report(outdir: str | os.PathLike) -> dict[str, Any]:
-    """Read ``outdir/report.json`` (or that file itself), checking its schema name and version."""
+    """Read ``outdir/report.json`` (or that file itself), checking its schema name, version and
+    checksum (a version-1 report, from before the checksum, is read unchecked)."""
     path = Path(outdir)
     path = path / "report.json" if path.is_dir() else path
     if not path.is_file():
@@ -847,10 +852,14 @@ def load_report(outdir: str | os.PathLike) -> dict[str, Any]:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise SnnmapError(f"{path} is not a readable JSON report ({type(exc).__name__}); write the report again") from None
     found = (document.get("schema"), document.get("version")) if isinstance(document, dict) else (None, None)
-    if found != (FORMAT, VERSION):
+    if found not in ((FORMAT, 1), (FORMAT, VERSION)):
         raise SnnmapError(f"{path} has schema {found[0]!r} version {found[1]!r}, expected {FORMAT!r} version {VERSION}; "
                           "write the report again with this snnmap")
-    return document
+    if found[1] == VERSION and document.get("json_sha256") != document_sha256(document):
+        what = "has no checksum" if "json_sha256" not in document else "does not match its checksum"
+        raise SnnmapError(f"{path}: the report {what} (edited or damaged); write it again with 'snnmap compile' "
+                          "(or restore the file)")
+    return {k: v for k, v in document.items() if k != "json_sha256"}
 
 
 def _tidy(frame: pd.DataFrame) -> pd.DataFrame:

@@ -20,7 +20,8 @@ from typing import IO
 
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
-    """Open a temporary file beside ``path``; on success rename it over ``path``."""
+    """Open a temporary file beside ``path``; on success rename it over ``path``. An OSError
+    that names no file (a failed write on a full disk) is given ``path``'s name."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(path)
@@ -32,9 +33,11 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename is None:
+            exc.filename = str(path)  # a failed write() names no file; the user wants the destination's name
         raise
 
 
@@ -62,6 +65,16 @@ def staging_dir(path: str | os.PathLike) -> Path:
 def temporary_path(path: Path, kind: str) -> Path:
     """``.NAME.PID-TOKEN.KIND`` beside ``path``: hidden, owned by this process, unique."""
     return path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.{kind}")
+
+
+_TEMPORARY = re.compile(r"\.(.+)\.\d+-[0-9a-f]{8}\.(?:tmp|old)")
+
+
+def destination(path: str | os.PathLike) -> str:
+    """``path`` with every temporary in it (see :func:`temporary_path`) named as the file or
+    folder it stands for: what a user asked snnmap to write."""
+    parts = [(m[1] if (m := _TEMPORARY.fullmatch(part)) else part) for part in Path(path).parts]
+    return str(Path(*parts)) if parts else str(path)
 
 
 def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:

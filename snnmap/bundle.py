@@ -5,8 +5,9 @@ npz (``npz_sha256``): a reader never pairs a document with arrays from another w
 json also records the SHA-256 of its own content (``json_sha256``, over the canonical JSON
 of the document without that key, see :func:`document_sha256`), so an edited or damaged
 value anywhere in the document is refused on load, not taken for the compiler's output.
-Documents written before ``json_sha256`` existed (program.json versions 1 and 2 in the
-wild) are read without that check. Arrays load with ``allow_pickle=False``.
+Documents of the versions written before ``json_sha256`` existed (a reader names them) are
+read without that check; a document of any later version must carry it. Arrays load with
+``allow_pickle=False``.
 """
 
 from __future__ import annotations
@@ -54,9 +55,10 @@ def write_bundle(path: str | os.PathLike, document: dict, arrays: dict[str, np.n
     atomic_write(json_path, lambda handle: handle.write(text + "\n"), mode="w")
 
 
-def read_bundle(path: str | os.PathLike, fmt: str, versions: tuple[int, ...]) -> tuple[dict, dict[str, np.ndarray]]:
+def read_bundle(path: str | os.PathLike, fmt: str, versions: tuple[int, ...], unchecked: tuple[int, ...] = ()) -> tuple[dict, dict[str, np.ndarray]]:
     """Read a pair written by :func:`write_bundle`, checking format tag, version and both
-    checksums (a document without ``json_sha256``, from an older snnmap, is not checked)."""
+    checksums; a document of a version in ``unchecked`` (from before ``json_sha256``) may lack
+    its own checksum."""
     json_path, npz_path = bundle_paths(path)
     for part in (json_path, npz_path):
         if not part.is_file():
@@ -69,8 +71,9 @@ def read_bundle(path: str | os.PathLike, fmt: str, versions: tuple[int, ...]) ->
         raise SnnmapError(f"{json_path}: not a {fmt} file (format tag {document.get('format') if isinstance(document, dict) else None!r})")
     if document.get("version") not in versions:
         raise SnnmapError(f"{json_path}: {fmt} version {document.get('version')!r} is not supported (this snnmap reads {', '.join(map(str, versions))}); upgrade snnmap or write the file again")
-    if "json_sha256" in document and document["json_sha256"] != document_sha256(document):
-        raise SnnmapError(f"{json_path}: its content does not match its checksum (edited or damaged); write it again "
+    if ("json_sha256" in document or document["version"] not in unchecked) and document.get("json_sha256") != document_sha256(document):
+        what = "has no checksum" if "json_sha256" not in document else "does not match its checksum"
+        raise SnnmapError(f"{json_path}: its content {what} (edited or damaged); write it again "
                           "(for a compiled folder: run 'snnmap compile MODEL --target TARGET -o OUTDIR' again)")
     payload = npz_path.read_bytes()
     if hashlib.sha256(payload).hexdigest() != document.get("npz_sha256"):

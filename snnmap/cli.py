@@ -1,6 +1,6 @@
 """The ``snnmap`` command line. User errors print one line and exit 2; no tracebacks.
 
-Only the standard library is imported at module level: the subcommands (and torch behind
+Only the standard library (and snnmap's own standard-library-only modules) is imported at module level: the subcommands (and torch behind
 them) are imported inside :func:`main`, so that Ctrl-C during those imports is handled
 like Ctrl-C anywhere else and ``snnmap --version`` answers without importing torch.
 """
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import os
 import signal
 import sys
@@ -17,6 +18,7 @@ import warnings
 from collections.abc import Iterator, Sequence
 
 from snnmap import __version__
+from snnmap.atomic import destination
 from snnmap.errors import SnnmapError
 
 INTERRUPTED = 130  # 128 + SIGINT, as a shell reports a process killed by Ctrl-C
@@ -42,10 +44,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Operating-system errors that come from the user's environment, not from snnmap, and what to do about each.
+SYSTEM_ERRORS = {
+    errno.EROFS: "choose a writable location",
+    errno.EACCES: "choose a location you may write, or change its permissions",
+    errno.EPERM: "choose a location you may write, or change its permissions",
+    errno.ENOSPC: "free some space or choose another location",
+    errno.EDQUOT: "free some space or choose another location",
+    errno.EFBIG: "free some space, raise the file-size limit (ulimit -f) or choose another location",
+    errno.EMFILE: "raise the open-file limit (ulimit -n) or run fewer --workers",
+    errno.ENFILE: "close other programs or run fewer --workers",
+    errno.ENOTDIR: "a part of the path is a file, not a folder; choose another location",
+    errno.ENAMETOOLONG: "choose a shorter path",
+    errno.EIO: "check the device, or choose another location",
+}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run one command; return its exit status (0, 1 for a verify mismatch, 2 for a user error,
+    """Run one command; return its exit status (0, 1 for a verify mismatch, 2 for a user error
+    or an operating-system error of the user's environment (read-only, full, closed stdout),
     130 when interrupted by SIGINT or SIGTERM, 141 when the reader of stdout went away)."""
-    with _counting_interrupts() as interrupts:
+    if sys.stdout is None:
+        print("snnmap: error: standard output is closed; run snnmap with it open (redirect it to a file or /dev/null)",
+              file=sys.stderr)
+        return 2
+    with _counting_interrupts() as interrupts, _named_stdout():
         try:
             return _run(list(sys.argv[1:] if argv is None else argv))
         except SnnmapError as exc:
@@ -56,6 +79,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         except BrokenPipeError:
             _silence_stdout()
             return BROKEN_PIPE
+        except OSError as exc:
+            if exc.errno not in SYSTEM_ERRORS:
+                raise
+            message = _system_error(exc)
+            if hasattr(exc, "snnmap_stream"):
+                _silence_stdout()  # its unwritten output must not fail again at exit
+            print(f"snnmap: error: {message}", file=sys.stderr)
+            return 2
         except Exception:
             # Ctrl-C inside a third-party import can surface as another error (numpy's
             # lazy attributes turn it into a RecursionError); it is still an interrupt.
@@ -73,6 +104,13 @@ def _run(argv: list[str]) -> int:
         warnings.simplefilter("default")
         warnings.showwarning = _show_warning
         return _flushed(args.run(args))
+
+
+def _system_error(exc: OSError) -> str:
+    """``exc`` as one line: the path (or standard output), the reason, the fix."""
+    where = destination(exc.filename) if exc.filename is not None else getattr(exc, "snnmap_stream", "writing a file")
+    reason = exc.strerror or os.strerror(exc.errno)
+    return f"{where}: {reason[0].lower() + reason[1:]}; {SYSTEM_ERRORS[exc.errno]}"
 
 
 def _interrupted() -> int:
@@ -103,6 +141,40 @@ def _counting_interrupts() -> Iterator[list[int]]:
             signal.signal(signum, old)
 
 
+class _NamedStream:
+    """A text stream whose failed writes say which stream failed (an OSError on a full or
+    broken stdout names no file)."""
+
+    def __init__(self, stream, name: str) -> None:
+        self._stream, self._name = stream, name
+
+    def write(self, text: str) -> int:
+        return self._named(self._stream.write, text)
+
+    def flush(self) -> None:
+        self._named(self._stream.flush)
+
+    def _named(self, call, *args):
+        try:
+            return call(*args)
+        except OSError as exc:
+            exc.snnmap_stream = self._name
+            raise
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
+@contextlib.contextmanager
+def _named_stdout() -> Iterator[None]:
+    original = sys.stdout
+    sys.stdout = _NamedStream(original, "standard output")
+    try:
+        yield
+    finally:
+        sys.stdout = original
+
+
 def _asks_for_version(argv: list[str]) -> bool:
     """Whether ``--version`` comes among the options before the command name."""
     for token in argv:
@@ -114,7 +186,7 @@ def _asks_for_version(argv: list[str]) -> bool:
 
 
 def _flushed(code: int) -> int:
-    """``code`` once stdout is flushed, so that a closed pipe shows up here and not at exit."""
+    """``code`` once stdout is flushed, so that a closed pipe or a full device shows up here and not at exit."""
     sys.stdout.flush()
     return code
 
@@ -125,7 +197,10 @@ def _silence_stdout() -> None:
         fd = sys.stdout.fileno()
     except (AttributeError, OSError, ValueError):
         return
-    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+    except OSError:
+        return
     os.dup2(devnull, fd)
     os.close(devnull)
 

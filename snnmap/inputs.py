@@ -85,6 +85,12 @@ def checked_arrays(values: Mapping[str, object], shapes: Mapping[str, tuple[int,
     steps = {v.shape[:2] for v in out.values()}
     if len(steps) != 1:
         raise SnnmapError(f"{where}: inputs disagree on [T, B]: {sorted(steps)}")
+    (frames, batch), = steps
+    if frames == 0 or batch == 0:
+        raise SnnmapError(f"{where}: holds {frames} frames x {batch} samples; give at least one frame of one sample")
+    for name, value in out.items():
+        if not np.isfinite(value).all():
+            raise SnnmapError(f"{where}: input {name!r} holds non-finite values (nan or inf); give finite numbers")
     return out
 
 

@@ -3,7 +3,7 @@
 Layout (a plain dict)::
 
     format        "snnmap-model"
-    version       1
+    version       2 (1: the same, written before the checksums were required)
     architecture  {"name": "lidar-snn" | "lidar-cnn", "config": LidarConfig as a dict}
     alpha, gain   the LIF leak and gain mode (None for the CNN)
     state_dict    the weights
@@ -12,10 +12,10 @@ Layout (a plain dict)::
 
 The zip's end-of-archive comment is ``snnmap-sha256:<hex>``, the SHA-256 of every byte of
 the file before the comment's length field, so that a flipped bit anywhere in the file
-(weights, pickle, zip headers, padding, the comment itself) is refused on load. Files
-written before the checksums (no ``sha256`` key, no comment) still load, unchecked; a
-file with the key but without an intact comment (damaged, or re-saved by another tool)
-is refused.
+(weights, pickle, zip headers, padding, the comment itself) is refused on load. Both checksums are
+required from version 2 on; version-1 files written before the checksums (no ``sha256``
+key, no comment) still load, unchecked. A file with the key but without an intact comment
+(damaged, or re-saved by another tool) is refused.
 
 A pickled ``nn.Module`` is read only with ``trust_pickle=True`` (``--trust-pickle``).
 """
@@ -39,7 +39,7 @@ from snnmap.errors import SnnmapError
 from snnmap.models import MODELS, LidarConfig, build_model
 
 FORMAT = "snnmap-model"
-VERSION = 1
+VERSION = 2
 TRAILER = b"snnmap-sha256:"  # the zip comment: this prefix and 64 hex digits
 _EOCD = b"PK\x05\x06"  # zip end-of-central-directory record, 22 bytes plus the comment
 _PAYLOAD = ("format", "version", "architecture", "alpha", "gain", "metadata")
@@ -77,6 +77,21 @@ def _trailer_state(data: bytes) -> bool | None:
     if eocd >= 0 and data[eocd:eocd + 4] == _EOCD and data[eocd + 20:eocd + 22] == size.to_bytes(2, "little") and data[-size:].startswith(TRAILER):
         return hashlib.sha256(data[:eocd + 20]).hexdigest().encode() == data[-size + len(TRAILER):]
     return False if TRAILER[:8] in data[-size - 22:] else None
+
+
+def written_by_snnmap(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a model file snnmap wrote (it ends with snnmap's checksum comment, intact or not)."""
+    with open(path, "rb") as handle:
+        handle.seek(0, os.SEEK_END)
+        handle.seek(max(0, handle.tell() - 4096))
+        return _trailer_state(handle.read()) is not None
+
+
+def check_model_output(path: str | os.PathLike):
+    """``path`` as a Path once a command may write a model file there (see :func:`snnmap.folders.check_output_file`)."""
+    from snnmap.folders import check_output_file
+
+    return check_output_file(path, "a snnmap model file", written_by_snnmap, "model.pt")
 
 
 def save_model(model: nn.Module, path: str | os.PathLike, metadata: dict | None = None) -> None:
@@ -144,8 +159,11 @@ def _is_zip(data: bytes) -> bool:
 
 def _from_record(path: Path, record: dict) -> nn.Module:
     version = record.get("version")
-    if version != VERSION:
-        raise SnnmapError(f"{path}: model file version {version!r} is not supported (this snnmap reads version {VERSION}); upgrade snnmap or re-save the model")
+    if version not in (1, VERSION):
+        raise SnnmapError(f"{path}: model file version {version!r} is not supported (this snnmap reads versions 1 and {VERSION}); upgrade snnmap or re-save the model")
+    if version == VERSION and "sha256" not in record:
+        raise SnnmapError(f"{path}: the model file has no checksum (edited, or re-saved by another tool); "
+                          "write it again with 'snnmap new' or 'snnmap train'")
     missing = [key for key in ("architecture", "state_dict", "alpha", "gain", "metadata") if key not in record]
     if missing:
         raise SnnmapError(f"{path}: model file lacks {', '.join(missing)}; write it again with 'snnmap new' or 'snnmap train'")

@@ -5,49 +5,26 @@ An output folder holds ``program.json`` + ``program.npz`` (the Program),
 ``graph.npz`` (the float IR), ``quantization.md`` / ``.csv`` and the cost report
 (``report.json``, ``report.md``, ``layers.csv``, ``cores.csv``, ``totals.csv``). It is
 built in a temporary folder and renamed into place, so a failed compile leaves
-nothing half-written and an earlier folder intact.
+nothing half-written and an earlier folder intact; it replaces only a compiled folder that
+holds nothing but what snnmap wrote (:mod:`snnmap.folders`).
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
-import shutil
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
 
-from snnmap.atomic import atomic_write, staging_dir, temporary_path
+from snnmap.atomic import atomic_write
 from snnmap.errors import SnnmapError
+from snnmap.folders import check_output_folder, staged_folder
 from snnmap.ir.graph import Graph
 from snnmap.ir.serialize import save_graph
 
 
-def _writable_dir(outdir: str | Path) -> Path:
-    """``outdir`` as a Path, refused when it exists and is not a folder."""
-    outdir = Path(outdir)
-    if outdir.exists() and not outdir.is_dir():
-        raise SnnmapError(f"{outdir} exists and is not a folder; choose another -o OUTDIR")
-    return outdir
-
-
-@contextlib.contextmanager
-def staged_dir(outdir: Path) -> Iterator[Path]:
-    """A temporary folder beside ``outdir`` that replaces it when the block succeeds."""
-    outdir = _writable_dir(outdir)
-    staging = staging_dir(outdir)
-    try:
-        yield staging
-        old = None
-        if outdir.exists():
-            old = temporary_path(outdir, "old")
-            outdir.rename(old)
-        staging.rename(outdir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+_FIX = "choose a new or empty -o OUTDIR"
 
 
 def compile_to_dir(graph: Graph, target_name: str, calibration: Mapping[str, np.ndarray], evaluation: Mapping[str, np.ndarray],
@@ -60,12 +37,12 @@ def compile_to_dir(graph: Graph, target_name: str, calibration: Mapping[str, np.
     from snnmap.reports.cost import cost_report, write_report
     from snnmap.sim import simulate
 
-    _writable_dir(outdir)  # before the compile, not after it
+    check_output_folder(outdir, "compiled", fix=_FIX)  # before the compile, not after it
     target = load_target(target_name)
     compiled = compile_graph(graph, target, calibration, seed=seed, progress=progress, objective=objective)
     trace = simulate(compiled.program, evaluation)
     report = cost_report(compiled.program, trace, inputs=evaluation)
-    with staged_dir(Path(outdir)) as staging:
+    with staged_folder(outdir, "compiled", fix=_FIX) as staging:
         save_program(compiled.program, staging)
         save_qgraph(compiled.qgraph, staging / "qgraph")
         save_graph(graph, staging / "graph")
@@ -126,17 +103,16 @@ def verify_dir(outdir: str | Path, make_inputs: Callable[[dict], dict], against:
 
 
 def render_report(outdir: str | Path, fmt: str) -> str:
-    """The stored cost report as Markdown, JSON or CSV (the layers table)."""
+    """The stored cost report as Markdown, JSON or CSV (the layers table), every format
+    rendered from the checksummed ``report.json``."""
+    from snnmap.api import report_from_json
     from snnmap.reports.cost import load_report
 
-    outdir = _existing(outdir)
-    document = load_report(outdir)
+    document = load_report(_existing(outdir))
     if fmt == "json":
         return json.dumps(document, indent=2)
-    path = outdir / ("layers.csv" if fmt == "csv" else "report.md")
-    if not path.is_file():
-        raise SnnmapError(f"{path}: missing from the compiled folder; compile again to rewrite the report")
-    return path.read_text().rstrip("\n")
+    report = report_from_json(document)
+    return (report.layers.to_csv(index=False) if fmt == "csv" else report.to_markdown()).rstrip("\n")
 
 
 def _existing(outdir: str | Path) -> Path:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import snnmap
+from snnmap.bundle import document_sha256
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -23,6 +24,20 @@ MODEL = files("snnmap.demo") / "lidar-snn.pt"
 @pytest.fixture(scope="module")
 def compiled(tmp_path_factory):
     return snnmap.compile(str(MODEL), "generic-core", calibration=8, output=tmp_path_factory.mktemp("api") / "out")
+
+
+def stamped(document: dict) -> dict:
+    """``document`` with its checksum made anew: a stored report of another run, not an edited one."""
+    content = {k: v for k, v in document.items() if k != "json_sha256"}
+    return {**content, "json_sha256": document_sha256(content)}
+
+
+def test_an_edited_stored_report_is_refused(compiled, tmp_path):
+    document = json.loads((compiled.outdir / "report.json").read_text())
+    document["totals"]["energy_pj"] *= 1.05
+    (tmp_path / "report.json").write_text(json.dumps(document))
+    with pytest.raises(snnmap.SnnmapError, match="does not match its checksum"):
+        snnmap.diff_reports(compiled, tmp_path / "report.json")
 
 
 def test_compile_verify_and_diff_a_report_with_the_public_api_only(compiled, tmp_path):
@@ -42,7 +57,7 @@ def test_compile_verify_and_diff_a_report_with_the_public_api_only(compiled, tmp
     document["totals"]["energy_pj"] *= 1.02
     document["totals"]["latency_us"] *= 0.995
     del document["totals"]["cores"]
-    stored.write_text(json.dumps(document))
+    stored.write_text(json.dumps(stamped(document)))
     with pytest.raises(AssertionError) as failure:
         snnmap.assert_report_matches(compiled, stored, {"latency_us": 0.01})
     text = str(failure.value)
@@ -96,7 +111,7 @@ def test_report_against_a_stored_report_on_the_command_line(compiled, tmp_path, 
     assert capsys.readouterr().out.startswith("report totals:")
     document = json.loads((old / "report.json").read_text())
     document["totals"]["energy_pj"] *= 1.1
-    (old / "report.json").write_text(json.dumps(document))
+    (old / "report.json").write_text(json.dumps(stamped(document)))
     assert main(["report", str(compiled.outdir), "--against", str(old / "report.json")]) == 1
     out = capsys.readouterr().out
     assert "1 changed past tolerance" in out and "| energy_pj " in out and "pJ" in out

@@ -25,7 +25,8 @@ PYTHON_NAMES = ("allow_pickle", "overwrite=", "snnmap.data", "generate_dataset",
 
 def _tampered_model(source: Path, path: Path, change) -> None:
     record = torch.load(source, weights_only=True)
-    del record["sha256"]  # as a file from before the checksums, so that the check under test is reached
+    del record["sha256"]  # as a version-1 file from before the checksums, so that the check under test is reached
+    record["version"] = 1
     change(record)
     torch.save(record, path)
 
@@ -188,8 +189,9 @@ CASES = [
     # existing outputs
     ("export TINY -o taken", "is a directory; pass a file name such as model.nir to -o", _taken_dir),
     ("new lidar-snn -o taken", "is a directory", _taken_dir),
-    ("data generate -o taken --sequences 1", "pass --overwrite", _taken_dir),
-    ("data show DS -o taken", "exists and is not a folder; choose another -o PNGDIR", _taken_file),
+    ("data generate -o taken --sequences 1", "taken is not empty and was not written by 'snnmap data generate' (it holds keep); "
+                                             "choose a new or empty -o DIR", _taken_dir),
+    ("data show DS -o taken", "exists and is not a folder; choose a new or empty -o PNGDIR", _taken_file),
     ("compile TINY --target generic-core --calibration-frames 2 -o taken", "exists and is not a folder", _taken_file),
     # datasets and results
     ("data show B/nowhere", "does not exist", None),

@@ -32,7 +32,8 @@ def model_file(tmp_path_factory) -> Path:
 
 def tampered(model_file: Path, tmp_path: Path, change) -> Path:
     record = torch.load(model_file, weights_only=True)
-    del record["sha256"]  # as a file from before the checksums, so that the check under test is reached
+    del record["sha256"]  # as a version-1 file from before the checksums, so that the check under test is reached
+    record["version"] = 1
     change(record)
     torch.save(record, tmp_path / "bad.pt")
     return tmp_path / "bad.pt"
@@ -251,7 +252,8 @@ def runs_table(rows: int = 4) -> str:
 
 
 @pytest.mark.parametrize("damage, message", [
-    (lambda text: text[:-40], "runs.csv: line 5 has elapsed_s = '', not a number (truncated or garbled)"),
+    (lambda text: text[:-40], "runs.csv: line 5 is cut short (the file does not end with a line break)"),
+    (lambda text: text[:-40] + "\n", "runs.csv: line 5 has 14 fields where the header has 18 (truncated, or from another table)"),
     (lambda text: text.replace(",0.2,", ",0.2x,", 1), "runs.csv: line 2 has train_loss = '0.2x', not a number"),
     (lambda text: text.replace(",0.6,", ",six,", 1), "runs.csv: line 3 has alpha = 'six', not a number"),
 ])
@@ -373,6 +375,7 @@ def test_compiled_arrays_holding_objects_are_not_called_pickled(tiny_compiled, t
     document = json.loads((tmp_path / "c" / "program.json").read_text())
     document["npz_sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()
     del document["json_sha256"]  # as an older folder, whose json has no checksum of its own
+    document["version"] = 2
     (tmp_path / "c" / "program.json").write_text(json.dumps(document))
     code, err = run_main(["verify", tmp_path / "c"], capsys)
     assert code == 2 and err.endswith("program.npz: cannot read arrays (it holds Python objects, not plain arrays); the file is damaged, write it again\n")

@@ -39,7 +39,7 @@ def test_same_seed_gives_identical_files(small, tmp_path):
 
 def test_layout_balance_and_contents(small):
     names = sorted(p.name for p in small.root.iterdir())
-    assert names == [MANIFEST] + [f"seq_{i:03d}.npz" for i in range(6)]
+    assert names == [".snnmap.json", MANIFEST] + [f"seq_{i:03d}.npz" for i in range(6)]  # the folder marker first
     assert small.configurations() == {name: 1 for name in CONFIGURATIONS}
     manifest = json.loads((small.root / MANIFEST).read_text())
     assert manifest["format"] == "snnmap-lidar-dataset" and manifest["version"] == 1 and manifest["fps"] == 10
@@ -137,7 +137,7 @@ def test_pickled_arrays_are_refused(copy):
 
 
 def test_output_folder_rules(small, tmp_path, monkeypatch):
-    with pytest.raises(SnnmapError, match="not empty"):
+    with pytest.raises(SnnmapError, match="already holds a dataset folder; .* or pass --overwrite to replace it"):
         generate_dataset(small.root, sequences=1, progress=False)
     with pytest.raises(SnnmapError, match="positive integer"):
         generate_dataset(tmp_path / "x", sequences=0, progress=False)
@@ -156,8 +156,12 @@ def test_output_folder_rules(small, tmp_path, monkeypatch):
     target = tmp_path / "over"
     target.mkdir()
     (target / "old.txt").write_text("x")
-    fresh = generate_dataset(target, sequences=1, progress=False, overwrite=True)
-    assert len(fresh) == 1 and not (target / "old.txt").exists()
+    with pytest.raises(SnnmapError, match=r"not empty and was not written by 'snnmap data generate' \(it holds old.txt\)"):
+        generate_dataset(target, sequences=1, progress=False, overwrite=True)  # --overwrite replaces only a dataset
+    assert (target / "old.txt").read_text() == "x"
+    (target / "old.txt").unlink()
+    fresh = generate_dataset(target, sequences=1, progress=False)
+    assert len(generate_dataset(target, sequences=1, progress=False, overwrite=True)) == len(fresh) == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["over"]
 
 

@@ -39,8 +39,9 @@ def test_rover_settings_set_the_turn_rate_and_refuse_bad_values(tmp_path, capsys
     turned = [drive(spec, RoverVariation(), RoverState(0.0, 0.0, 0.0), LEFT, 1.0, np.random.default_rng(0))[0].theta for spec in (SPEC, slow)]
     assert turned[1] == pytest.approx(turned[0] / 3, rel=1e-6)
     assert GeneratorSettings().to_dict()["rover"]["track"] == 0.16  # the default is unchanged
-    for bad, match in (("track=0", "track must be a positive number"), ("track=-1", "track must be"), ("track=nan", "track must be"),
-                       ("track=x", "'x' is not a number"), ("nope=1", "--rover takes FIELD=VALUE"), ("track", "--rover takes FIELD=VALUE")):
+    for bad, match in (("track=0", "--rover track=0 is out of range"), ("track=-1", "--rover track=-1 is out of range"),
+                       ("track=nan", "--rover track=nan is not a finite number"), ("track=x", "--rover track=x is not a number"),
+                       ("nope=1", "--rover takes FIELD=VALUE"), ("track", "--rover takes FIELD=VALUE")):
         with pytest.raises(SnnmapError, match=match):
             SPEC.parse([bad])
     out = tmp_path / "data"
@@ -49,7 +50,7 @@ def test_rover_settings_set_the_turn_rate_and_refuse_bad_values(tmp_path, capsys
     assert load_dataset(out).generator["settings"]["rover"]["track"] == 0.48  # in the manifest
     assert main(["data", "generate", "-o", str(tmp_path / "bad"), "--rover", "track=0"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("snnmap: error: ") and "rover: track must be a positive number" in err and err.count("\n") == 1
+    assert err.startswith("snnmap: error: ") and "--rover track=0 is out of range: expected a number in [0.04, 2] (m)" in err and err.count("\n") == 1
     assert not (tmp_path / "bad").exists()
 
 

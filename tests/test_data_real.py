@@ -30,7 +30,7 @@ def recording(short, tmp_path):
 
 def test_round_trip_is_exact(sequence, tmp_path):
     folder = write_real_sequence(sequence, tmp_path / "run1")
-    assert sorted(p.name for p in folder.iterdir()) == ["commands.csv", "meta.json", "scans", "states.csv"]
+    assert sorted(p.name for p in folder.iterdir()) == [".snnmap.json", "commands.csv", "meta.json", "scans", "states.csv"]
     assert len(list((folder / "scans").iterdir())) == sequence.frames
     back = read_real_sequence(folder)
     assert (back.name, back.configuration, back.truth) == (sequence.name, sequence.configuration, None)
@@ -94,7 +94,7 @@ def test_bad_recordings_give_one_line_errors(recording, case):
 def test_empty_root_and_existing_output(short, tmp_path, recording):
     with pytest.raises(SnnmapError, match="no recordings found"):
         read_real_dataset(tmp_path / "nothing")
-    with pytest.raises(SnnmapError, match="not empty"):
+    with pytest.raises(SnnmapError, match="already holds a recording folder"):
         write_real_sequence(short, recording)
     assert write_real_sequence(short, recording, overwrite=True) == recording
 

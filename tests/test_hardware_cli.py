@@ -30,7 +30,7 @@ def test_compile_writes_program_quantization_and_report(compiled_dir):
     names = {p.name for p in compiled_dir.iterdir()}
     assert {"program.json", "program.npz", "qgraph.json", "qgraph.npz", "graph.json", "quantization.md", "report.json",
             "report.md", "layers.csv", "cores.csv", "totals.csv"} <= names
-    assert not [n for n in names if n.startswith(".")]
+    assert [n for n in names if n.startswith(".")] == [".snnmap.json"]  # the folder marker, no temporaries
     report = json.loads((compiled_dir / "report.json").read_text())
     assert {"neurons", "synapses", "cores", "sops", "macs", "memory_bits", "energy_pj", "latency_cycles"} <= set(report["totals"])
     assert report["totals"]["alpha"] == 0.6 and report["totals"]["gain"] == "1-alpha"

@@ -68,6 +68,17 @@ def test_a_flipped_bit_in_either_half_of_a_bundle_is_refused(compiled, tmp_path,
         assert refused > 0.9 * len(range(0, len(original), stride)), name
 
 
+@pytest.mark.parametrize("bundle", LOADERS)
+def test_a_current_document_without_its_own_checksum_is_refused(compiled, tmp_path, bundle):
+    shutil.copytree(compiled, tmp_path / "c")
+    path = tmp_path / "c" / f"{bundle}.json"
+    document = json.loads(path.read_text())
+    del document["json_sha256"]
+    path.write_text(json.dumps(document))
+    with pytest.raises(SnnmapError, match="its content has no checksum"):
+        LOADERS[bundle](tmp_path / "c")
+
+
 @pytest.mark.parametrize("edit", [
     pytest.param(lambda d: d["populations"][1].update(decay=d["populations"][1]["decay"] + 1), id="decay"),
     pytest.param(lambda d: d["target"]["energy"].update(synaptic_op_pj=1.0), id="synaptic_op_pj"),
@@ -83,13 +94,17 @@ def test_an_edited_program_json_is_an_error_not_a_mismatch(compiled, tmp_path, c
     assert err.startswith("snnmap: error: ") and "program.json: its content does not match its checksum" in err and err.count("\n") == 1 and "snnmap compile" in err
 
 
-def test_a_document_without_its_own_checksum_loads_unchecked(compiled, tmp_path):
+OLDER_VERSIONS = {"program": 2, "qgraph": 1, "graph": 1}  # the last versions written before json_sha256
+
+
+def test_an_older_document_without_its_own_checksum_loads_unchecked(compiled, tmp_path):
     """Folders from before json_sha256 (program.json versions 1 and 2 both exist without it) still load."""
     shutil.copytree(compiled, tmp_path / "c")
     for bundle in LOADERS:
         path = tmp_path / "c" / f"{bundle}.json"
         document = json.loads(path.read_text())
         del document["json_sha256"]
+        document["version"] = OLDER_VERSIONS[bundle]
         path.write_text(json.dumps(document))
     program = load_program(tmp_path / "c")
     assert program.neurons == load_program(compiled).neurons

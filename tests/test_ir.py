@@ -76,7 +76,7 @@ def test_save_load_round_trip(tmp_path):
     ir.save_graph(graph, tmp_path / "g")
     assert ir.load_graph(tmp_path / "g.json") == graph
     doc = json.loads((tmp_path / "g.json").read_text())
-    assert doc["format"] == "snnmap-graph" and doc["version"] == 1
+    assert doc["format"] == "snnmap-graph" and doc["version"] == 2
 
 
 def test_load_rejects_version_format_and_mismatched_arrays(tmp_path):
@@ -105,7 +105,8 @@ def test_load_rejects_unknown_ops(tmp_path):
     ir.save_graph(chain(("relu", ir.ReLU())), tmp_path / "g")
     doc = json.loads((tmp_path / "g.json").read_text())
     doc["nodes"][1]["op"] = "Sigmoid"
-    del doc["json_sha256"]  # as a file from before the checksum, so that the op check is reached
+    del doc["json_sha256"]  # as a version-1 file from before the checksum, so that the op check is reached
+    doc["version"] = 1
     (tmp_path / "g.json").write_text(json.dumps(doc))
     with pytest.raises(SnnmapError, match="unknown op 'Sigmoid'"):
         ir.load_graph(tmp_path / "g")

@@ -57,7 +57,7 @@ def _rewrite(path, **changes):
     """Edit the record as a file without checksums (older snnmap) would hold it."""
     record = torch.load(path, weights_only=True)
     del record["sha256"]
-    record.update(changes)
+    record.update({"version": 1, **changes})
     torch.save(record, path)
 
 
@@ -184,13 +184,24 @@ def test_a_flipped_bit_anywhere_in_the_file_is_refused(tmp_path):
     assert any("checksum mismatch" in m for m in messages)
 
 
-def test_a_file_without_checksums_still_loads(saved):
+def test_a_version_1_file_without_checksums_still_loads(saved):
     model, path = saved
     record = torch.load(path, weights_only=True)
     del record["sha256"]
+    record["version"] = 1
     torch.save(record, path)
     loaded = snnmap.load_model(path)
     assert all(torch.equal(loaded.state_dict()[k], v) for k, v in model.state_dict().items())
+
+
+def test_a_current_file_without_its_checksums_is_refused(saved):
+    """Edited weights with the checksum key deleted do not pass as a file from before the checksums."""
+    _, path = saved
+    record = torch.load(path, weights_only=True)
+    record["state_dict"]["fc1.weight"][0, 0] += 1.0
+    del record["sha256"]
+    torch.save(record, path)
+    _fails(path, "the model file has no checksum")
 
 
 def test_edited_weights_are_refused_even_with_a_fresh_zip(saved):

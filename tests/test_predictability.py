@@ -94,7 +94,7 @@ def test_operator_settings_route_changes_and_refuse_bad_values():
         OperatorSettings().replace(nope=1)
     with pytest.raises(SnnmapError, match="overshoot_prob"):
         OperatorSettings().replace(overshoot_prob=1.5)
-    with pytest.raises(SnnmapError, match="stop_tolerance must be"):
+    with pytest.raises(SnnmapError, match="stop_tolerance=0.1 has 1 value: expected low,high with low <= high"):
         OperatorSettings().parse(["stop_tolerance=0.1"])
     with pytest.raises(SnnmapError, match="reaction_weights"):
         OperatorSettings(reaction_frames=(1, 2), reaction_weights=(1.0,))

@@ -266,7 +266,7 @@ def test_every_totals_key_is_documented_and_the_json_round_trips(run, tmp_path):
         assert f"``{key}``" in cost.__doc__, key
     document = report.to_json()
     assert {"schema", "version", "model", "target", "totals", "layers", "cores", "comparison", "sources"} <= set(document)
-    assert (document["schema"], document["version"]) == (FORMAT, VERSION) == ("snnmap-report", 1)
+    assert (document["schema"], document["version"]) == (FORMAT, VERSION) == ("snnmap-report", 2)
     assert set(document["layers"][0]) == set(cost.LAYER_COLUMNS) and set(document["cores"][0]) == set(cost.CORE_COLUMNS)
     assert [set(row) for row in document["waves"]] == [set(cost.WAVE_COLUMNS)] * len(report.layers)  # populations + the inputs
     assert document["totals"]["alpha"] == pytest.approx(0.6)
@@ -300,6 +300,23 @@ def test_a_bad_report_folder_raises_a_one_line_error(tmp_path, content):
     with pytest.raises(SnnmapError) as info:
         load_report(tmp_path if content is not None else tmp_path / "missing")
     assert "\n" not in str(info.value) and ";" in str(info.value)
+
+
+def test_an_edited_report_is_refused_and_a_version_1_report_loads_unchecked(run, tmp_path):
+    *_, report = run
+    outdir = write_report(report, tmp_path / "report")
+    stored = json.loads((outdir / "report.json").read_text())
+    assert "json_sha256" in stored and load_report(outdir) == report.to_json()
+    edited = {**stored, "totals": {**stored["totals"], "energy_pj": stored["totals"]["energy_pj"] * 1.05}}
+    (outdir / "report.json").write_text(json.dumps(edited))
+    with pytest.raises(SnnmapError, match="does not match its checksum"):
+        load_report(outdir)
+    (outdir / "report.json").write_text(json.dumps({k: v for k, v in edited.items() if k != "json_sha256"}))
+    with pytest.raises(SnnmapError, match="has no checksum"):
+        load_report(outdir)
+    old = {k: v for k, v in edited.items() if k != "json_sha256"} | {"version": 1}
+    (outdir / "report.json").write_text(json.dumps(old))
+    assert load_report(outdir)["totals"]["energy_pj"] == edited["totals"]["energy_pj"]
 
 
 def test_write_report_refuses_a_file_as_folder(run, tmp_path):

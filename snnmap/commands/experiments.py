@@ -18,7 +18,8 @@ def cmd_data_generate(args: argparse.Namespace) -> int:
     from snnmap.data.rover import RoverSpec
 
     settings = GeneratorSettings(rover=RoverSpec().parse(args.rover), operator=OperatorSettings().parse(args.operator))
-    dataset = generate_dataset(args.output, sequences=args.sequences, seed=args.seed, overwrite=args.overwrite, settings=settings)
+    dataset = generate_dataset(args.output, sequences=args.sequences, seed=args.seed, overwrite=args.overwrite, settings=settings,
+                               progress=sys.stderr.isatty())
     frames = sum(s.frames for s in dataset)
     changed = "".join(f", {name} {' '.join(items)}" for name, items in (("rover", args.rover), ("operator", args.operator)) if items)
     print(f"wrote {args.output}: {len(dataset)} sequences, {frames:,} frames (seed {args.seed}{changed})")
@@ -28,8 +29,11 @@ def cmd_data_generate(args: argparse.Namespace) -> int:
 def cmd_data_show(args: argparse.Namespace) -> int:
     from snnmap.data import load_dataset, summarize
 
-    if args.output and Path(args.output).exists() and not Path(args.output).is_dir():
-        raise SnnmapError(f"{args.output} exists and is not a folder; choose another -o PNGDIR")
+    from snnmap.folders import adding_to_folder, check_output_folder
+
+    fix = "choose a new or empty -o PNGDIR"
+    if args.output:
+        check_output_folder(args.output, "figures", fix=fix)
     dataset = load_dataset(args.data)
     if not len(dataset):
         raise SnnmapError(f"{args.data}: the dataset lists no sequences; write it again with 'snnmap data generate -o {args.data} --overwrite'")
@@ -40,10 +44,10 @@ def cmd_data_show(args: argparse.Namespace) -> int:
     if args.output:
         from snnmap.data.plots import plot_spike_frames, plot_trajectories
 
-        out = Path(args.output)
         sequence = dataset[args.sequence] if args.sequence else dataset[0]
-        frames = plot_spike_frames(sequence, out / f"spike_frames_{sequence.name}.png")
-        tracks = plot_trajectories(dataset, out / "trajectories.png")
+        with adding_to_folder(args.output, "figures", fix=fix) as out:
+            frames = plot_spike_frames(sequence, out / f"spike_frames_{sequence.name}.png")
+            tracks = plot_trajectories(dataset, out / "trajectories.png")
         print(f"wrote {frames} and {tracks}")
     return 0
 
@@ -55,7 +59,7 @@ def _settings(args: argparse.Namespace):
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from snnmap.modelfile import save_model
+    from snnmap.modelfile import check_model_output, save_model
     from snnmap.training.data import load_training_data
     from snnmap.training.train import RunSpec, train_run
 
@@ -64,6 +68,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise SnnmapError(f"--alpha and --gain apply to lidar-snn only; {args.model} has no leak")
     spec = RunSpec(args.model, args.fold, args.folds, (0.6 if args.alpha is None else args.alpha) if snn else None,
                    (args.gain or "1-alpha") if snn else None, args.split_seed)
+    check_model_output(args.output)  # before the training, not after it
     data = load_training_data(args.data)
     if args.threads:
         import torch

@@ -11,11 +11,12 @@ from snnmap.nn import GAINS
 
 
 def cmd_new(args: argparse.Namespace) -> int:
-    from snnmap.modelfile import save_model
+    from snnmap.modelfile import check_model_output, save_model
     from snnmap.models import LidarSNN, build_model
 
     if args.kind != LidarSNN.kind and (args.alpha is not None or args.gain is not None):
         raise SnnmapError(f"--alpha and --gain apply to {LidarSNN.kind} only; {args.kind} has no leak")
+    check_model_output(args.output)
     options = {"alpha": 0.6 if args.alpha is None else args.alpha, "gain": args.gain or "1-alpha"}
     model = build_model(args.kind, seed=args.seed, **options)
     save_model(model, args.output, metadata={"seed": args.seed, "trained": False})

@@ -6,15 +6,21 @@ import argparse
 from pathlib import Path
 
 from snnmap.commands.args import seconds
-from snnmap.errors import SnnmapError
+from snnmap.folders import check_output_file
+
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def _is_hdf5(path: Path) -> bool:
+    with open(path, "rb") as handle:
+        return handle.read(len(HDF5_SIGNATURE)) == HDF5_SIGNATURE
 
 
 def cmd_export(args: argparse.Namespace) -> int:
     from snnmap.frontends import load_graph
     from snnmap.frontends.nir_export import write_nir
 
-    if Path(args.output).is_dir():
-        raise SnnmapError(f"{args.output} is a directory; pass a file name such as model.nir to -o")
+    check_output_file(args.output, "a NIR (HDF5) file", _is_hdf5, "model.nir")
     graph = load_graph(args.model, trust_pickle=args.trust_pickle)
     exported = write_nir(graph, args.output, dt=args.dt, discretisation=args.discretisation)
     print(f"wrote {args.output}: NIR graph of {len(exported)} nodes from {len(graph.nodes)} snnmap nodes, "

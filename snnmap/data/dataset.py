@@ -39,7 +39,6 @@ import io
 import json
 import os
 import re
-import shutil
 import zipfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -47,8 +46,9 @@ from pathlib import Path
 
 import numpy as np
 
-from snnmap.atomic import atomic_write, staging_dir, temporary_path
+from snnmap.atomic import atomic_write
 from snnmap.errors import SnnmapError
+from snnmap.folders import staged_folder
 
 FORMAT = "snnmap-lidar-dataset"
 VERSION = 1
@@ -166,30 +166,10 @@ def _entry(seq: Sequence, data: bytes) -> dict:
     }
 
 
-@contextlib.contextmanager
-def _staging(out_dir: Path, overwrite: bool) -> Iterator[Path]:
-    """A temporary folder beside ``out_dir``, renamed to it when the block succeeds."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise SnnmapError(f"{out_dir} is a file, not a folder; choose another -o DIR")
-    if out_dir.is_dir() and any(out_dir.iterdir()) and not overwrite:
-        raise SnnmapError(f"{out_dir} already exists and is not empty; choose a new -o DIR or pass --overwrite")
-    tmp = staging_dir(out_dir)
-    try:
-        yield tmp
-        for folder, _, files in os.walk(tmp):
-            os.chmod(folder, 0o755)
-            for name in files:
-                os.chmod(os.path.join(folder, name), 0o644)
-        old = None
-        if out_dir.exists():
-            old = temporary_path(out_dir, "old")
-            os.replace(out_dir, old)
-        os.replace(tmp, out_dir)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+def _staging(out_dir: Path, overwrite: bool, kind: str = "dataset") -> contextlib.AbstractContextManager[Path]:
+    """A temporary folder beside ``out_dir``, renamed to it when the block succeeds; only a new
+    or empty folder, or (with ``overwrite``) a ``kind`` folder snnmap wrote, is replaced."""
+    return staged_folder(out_dir, kind, replace=overwrite, fix="choose a new or empty -o DIR", mode=0o644)
 
 
 def write_dataset(

@@ -32,10 +32,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from snnmap.data.arena import CONFIGURATIONS, Arena, configuration_for, get_arena
+from snnmap.data.bounds import Bound, Rule, check_rules
 from snnmap.data.dataset import Dataset, Sequence, load_dataset, write_dataset
 from snnmap.data.ekf import EkfNoise, odometry, run_ekf, scan_match
 from snnmap.data.lidar import LidarSpec, Scans, scan_frames
-from snnmap.data.operator import Decision, Operator, OperatorSettings, one_hot
+from snnmap.data.operator import Decision, NoPathError, Operator, OperatorSettings, one_hot
 from snnmap.data.rover import LEFT, RIGHT, RoverSpec, RoverState, RoverVariation, drive
 from snnmap.data.spikes import SpikeGrid, spike_frames
 from snnmap.errors import SnnmapError
@@ -55,9 +56,39 @@ class GeneratorSettings:
     ekf: EkfNoise = field(default_factory=EkfNoise)
     operator: OperatorSettings = field(default_factory=OperatorSettings)
 
+    def __post_init__(self) -> None:
+        check_rules(self, GENERATOR_RULES, self._flagged)
+
+    def _flagged(self, name: str) -> tuple[str, object]:
+        """(flag, value) of a rule field: ``rover.FIELD`` or ``operator.FIELD``."""
+        group, _, field_name = name.partition(".")
+        if group == "rover":
+            return "--rover", getattr(self.rover, field_name)
+        return "--operator", self.operator.values()[field_name]
+
     def to_dict(self) -> dict:
         """JSON-ready nested dict."""
         return dataclasses.asdict(self)
+
+
+CLEARANCE = 0.4
+"""The widest planning clearance (m) that every drive can keep: the gap between the two walls
+of straight-staggered leaves a plan at most 0.46 m, and a rover with more than 0.4 m to keep
+no longer reliably gets through it."""
+
+GENERATOR_RULES: tuple[Rule, ...] = (
+    Rule("the planning clearance body_radius + margin", ("rover.body_radius", "operator.margin"),
+         lambda g: g.rover.body_radius + g.operator.habits.margin, Bound(0.0, CLEARANCE, "m"),
+         "more does not fit between the walls of straight-staggered; lower --rover body_radius or --operator margin"),
+)
+
+
+class GenerationError(SnnmapError, RuntimeError):
+    """Valid settings that still make no usable drive; the message says which setting to change.
+
+    A RuntimeError too, as the generator raised before, so callers that skip unfinished
+    drives keep working.
+    """
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,6 +109,7 @@ class Drive:
     perceived: np.ndarray  # [T, 3] the pose the operator decided from (x, y, theta)
     odds_full: np.ndarray  # [T, 4] P(command) over COMMANDS given the operator's full state
     odds_public: np.ndarray  # [T, 4] the same given its public state (snnmap.data.operator)
+    pausing: np.ndarray  # bool [T] frames of a pause (the operator's, not stored)
 
 
 def _streams(seed: int, index: int) -> tuple[np.random.Generator, ...]:
@@ -94,11 +126,15 @@ def simulate_drive(
     """Drive ``arena`` once. ``streams`` = (drive, lidar, sensors) generators.
 
     With ``stop_at_goal=False`` the drive lasts exactly ``max_frames`` frames and the
-    operator pauses (alternating turns) once at the goal.
+    operator pauses (alternating turns) once at the goal. Raises :class:`GenerationError`
+    when the operator finds no path, the rover starts at the goal or the state estimate
+    fails numerically; a drive that runs out of frames comes back with ``reached_goal`` False.
     """
     rng, rng_lidar, rng_sensor = streams
     spec, frame_dt = settings.rover, 1.0 / settings.fps
     limit = settings.max_frames if max_frames is None else max_frames
+    if not (isinstance(limit, int) and limit > 0):
+        raise SnnmapError(f"max_frames must be a positive integer, not {limit!r}")
     variation = RoverVariation.draw(rng)
     operator = Operator(arena, spec, settings.operator.draw(rng), rng)
     x0, y0 = np.asarray(arena.start) + rng.normal(0.0, settings.start_jitter_xy, 2)
@@ -107,25 +143,38 @@ def simulate_drive(
     states = [state]
     commands: list[tuple[int, int]] = []
     decisions: list[Decision] = []
+    pausing: list[bool] = []
     motions = []
     reached = False
-    while len(commands) < limit:
-        decision = operator.decide(poses, commands)
-        if decision is None:
-            reached = True
-            if stop_at_goal:
-                break
-            command = LEFT if len(commands) % 2 == 0 else RIGHT  # the scripted wobble at the goal: certain
-            decision = Decision(command, operator.perceive(poses, commands), one_hot(command), one_hot(command))
-        decisions.append(decision)
-        command = decision.command
-        commands.append(command)
-        state, motion = drive(spec, variation, state, command, frame_dt, rng)
-        motions.append(motion)
-        poses.append(np.array([state.x, state.y, state.theta]))
-        states.append(state)
+    try:
+        while len(commands) < limit:
+            decision = operator.decide(poses, commands)
+            if decision is None:
+                reached = True
+                if stop_at_goal:
+                    break
+                command = LEFT if len(commands) % 2 == 0 else RIGHT  # the scripted wobble at the goal: certain
+                decision = Decision(command, operator.perceive(poses, commands), one_hot(command), one_hot(command))
+            decisions.append(decision)
+            pausing.append(operator.pause is not None)
+            command = decision.command
+            commands.append(command)
+            state, motion = drive(spec, variation, state, command, frame_dt, rng)
+            motions.append(motion)
+            poses.append(np.array([state.x, state.y, state.theta]))
+            states.append(state)
+    except NoPathError:
+        raise GenerationError(
+            f"no path to the goal in arena {arena.name} from ({state.x:.2f}, {state.y:.2f}) m: the rover (--rover body_radius "
+            f"{spec.body_radius:g} m, plus --operator margin {operator.profile.margin:g} m) does not fit between the walls there; "
+            "lower --rover body_radius or --operator margin"
+        ) from None
     if not commands:
-        raise RuntimeError("the drive has no frames: max_frames must be positive")
+        away = float(np.linalg.norm(np.array([state.x, state.y]) - np.asarray(arena.goal)))
+        raise GenerationError(
+            f"the drive in arena {arena.name} has no frames: the rover starts {away:.2f} m from the goal, within --operator "
+            f"goal_radius {operator.profile.goal_radius:g} m; lower goal_radius or start further from the goal"
+        )
     frames = len(commands)
     times = np.arange(frames) * frame_dt
     pose = np.array(poses[:frames])
@@ -145,7 +194,12 @@ def simulate_drive(
     odo = odometry(spec, encoder, frame_dt / steps)
     measured = scan_match(pose, settings.ekf, rng_sensor)
     nominal = np.array([arena.start[0], arena.start[1], arena.start_heading])
-    estimate = run_ekf(odo, measured, nominal, settings.ekf)
+    try:
+        estimate = run_ekf(odo, measured, nominal, settings.ekf)
+    except np.linalg.LinAlgError as exc:
+        raise GenerationError(_broke_down(arena, settings, str(exc))) from None
+    if not np.isfinite(estimate).all():
+        raise GenerationError(_broke_down(arena, settings, "not finite"))
     scans = scan_frames(settings.lidar, arena.segments(), traj_t, traj, times, rng_lidar)
     return Drive(
         arena=arena,
@@ -162,16 +216,58 @@ def simulate_drive(
         perceived=np.array([d.perceived for d in decisions]),
         odds_full=np.array([d.full for d in decisions]),
         odds_public=np.array([d.public for d in decisions]),
+        pausing=np.array(pausing),
     )
 
 
+def _broke_down(arena: Arena, settings: GeneratorSettings, why: str) -> str:
+    spec = settings.rover
+    return (
+        f"the state estimate (EKF) of the drive in arena {arena.name} broke down numerically ({why}): keep the rover's straight "
+        f"speed ({spec.speed:.3g} m/s) and turn rate ({spec.turn_rate:.3g} rad/s) in range with --rover wheel_speed, "
+        "wheel_radius and track, and every noise of GeneratorSettings.ekf positive"
+    )
+
+
+def _unfinished(settings: GeneratorSettings, run: Drive) -> str:
+    """Why ``run`` did not reach the goal, from what its frames did, and which settings to change."""
+    keys = run.commands.astype(int)
+    forward = (keys == 1).all(axis=1) & ~run.pausing
+    reversing = (keys == -1).all(axis=1) & ~run.pausing
+    shares = {"forward": forward.mean(), "pausing": run.pausing.mean(), "turning": 1.0 - forward.mean() - reversing.mean() - run.pausing.mean(),
+              "reversing": reversing.mean()}
+    habits, spec = settings.operator.habits, settings.rover
+    if shares["pausing"] >= 0.3:
+        advice = f"it paused too often: lower --operator pause_prob ({habits.pause_prob:g}), pause_frames or initial_pause"
+    elif shares["reversing"] >= 0.15:
+        advice = (f"it kept reversing or backing off walls: lower --operator reverse_prob ({habits.reverse_prob:g}) or start_tolerance "
+                  f"({habits.start_tolerance:.3g} rad), or raise --operator margin ({habits.margin:g} m)")
+    elif shares["turning"] >= 0.3:
+        advice = ("it kept turning to and fro: lower --operator overshoot_prob or reaction_frames or --rover motor_tau (they stop turns late), "
+                  "raise --operator anticipation, start_tolerance or stop_tolerance, or turn slower with a wider --rover track "
+                  f"(it turns at {spec.turn_rate:.3g} rad/s)")
+    else:
+        advice = f"it drove too slowly: raise --rover wheel_speed or wheel_radius (its straight speed is {spec.speed:.3g} m/s)"
+    away = float(np.linalg.norm(run.truth[-1, :2] - np.asarray(run.arena.goal)))
+    spent = ", ".join(f"{share:.0%} {kind}" for kind, share in shares.items())
+    return (f"the drive in arena {run.arena.name} did not reach the goal in {len(run.commands)} frames: it ended {away:.2f} m "
+            f"from it, its frames {spent}; {advice}")
+
+
 def simulate_sequence(index: int, seed: int = 0, settings: GeneratorSettings | None = None) -> Sequence:
-    """Sequence ``index`` of the dataset with ``seed`` (configuration round-robin)."""
+    """Sequence ``index`` of the dataset with ``seed`` (configuration round-robin).
+
+    Raises :class:`GenerationError` when the drive cannot be made or does not reach the goal
+    within ``settings.max_frames``.
+    """
     settings = settings or GeneratorSettings()
     arena = get_arena(configuration_for(index))
-    run = simulate_drive(arena, settings, _streams(seed, index))
+    try:
+        run = simulate_drive(arena, settings, _streams(seed, index))
+    except GenerationError as exc:
+        raise GenerationError(f"sequence {index} (seed {seed}): {exc}") from None
     if not run.reached_goal:
-        raise RuntimeError(f"sequence {index} (seed {seed}, {arena.name}) did not reach the goal in {settings.max_frames} frames")
+        raise GenerationError(f"sequence {index} (seed {seed}): {_unfinished(settings, run)}")
     frames, samples = run.scans.angles.shape
     return Sequence(
         name=f"seq_{index:03d}",

@@ -81,9 +81,14 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import shortest_path
 
 from snnmap.data.arena import Arena
+from snnmap.data.bounds import Bound, Rule, bounded, bounds, check_fields, check_rules, parse_changes
 from snnmap.data.geometry import clearance, path_clearance, wrap_angle
 from snnmap.data.rover import COMMANDS, FORWARD, LEFT, REVERSE, RIGHT, RoverSpec
 from snnmap.errors import SnnmapError
+
+
+class NoPathError(RuntimeError):
+    """No path keeps the clearance from the start to the goal (:func:`plan_path`)."""
 
 
 def plan_path(arena: Arena, start: np.ndarray, goal: np.ndarray, margin: float) -> np.ndarray:
@@ -91,7 +96,7 @@ def plan_path(arena: Arena, start: np.ndarray, goal: np.ndarray, margin: float) 
 
     ``margin`` is the required clearance from walls and room boundary. Moves that leave
     the start may use less (the start's own clearance) so that a rover that strayed close
-    to a wall can still plan its way out. Raises RuntimeError when no path exists.
+    to a wall can still plan its way out. Raises :class:`NoPathError` when no path exists.
     """
     walls = arena.wall_segments()
     start = np.asarray(start, dtype=float)[:2]
@@ -113,7 +118,7 @@ def plan_path(arena: Arena, start: np.ndarray, goal: np.ndarray, margin: float) 
     graph = csr_matrix((weights[ok] + 1e-12, (i[ok], j[ok])), shape=(len(nodes), len(nodes)))
     dist, pred = shortest_path(graph, directed=False, indices=0, return_predecessors=True)
     if not np.isfinite(dist[1]):
-        raise RuntimeError(f"no path to the goal in arena {arena.name!r} from {start.round(3).tolist()}")
+        raise NoPathError(f"no path to the goal in arena {arena.name!r} from {start.round(3).tolist()}")
     path, node = [], 1
     while node != 0:
         path.append(nodes[node])
@@ -121,60 +126,67 @@ def plan_path(arena: Arena, start: np.ndarray, goal: np.ndarray, margin: float) 
     return np.array(path[::-1])
 
 
+REACTION = Bound(0, 5, "frames", integer=True)
+ANTICIPATION = Bound(0.5, 2.0)
+PAUSE = Bound(0, 100, "frames", integer=True, even=True)
+PROBABILITY = Bound(0.0, 1.0)
+LISTED = (1, 16)
+
+
 @dataclass(frozen=True)
 class OperatorProfile:
     """One operator's habits (angles in radians, probabilities per frame); the fields, their
-    units and what they do to predictability are listed in the module doc."""
+    units and what they do to predictability are listed in the module doc.
 
-    reaction_frames: int = 1
-    anticipation: float = 0.8
-    start_tolerance: float = math.radians(20.0)
-    stop_tolerance: tuple[float, float] = (math.radians(3.0), math.radians(10.0))
-    overshoot_prob: float = 0.25
-    pause_prob: float = 0.012
-    pause_frames: tuple[int, ...] = (2, 4, 6)
-    initial_pause: int = 2
-    initial_pause_prior: tuple[int, ...] = ()
-    reverse_prob: float = 0.004
-    margin: float = 0.18
-    follow_margin: float = 0.10
-    goal_radius: float = 0.2
+    Each field's range is its ``bound`` metadata and :data:`PROFILE_RULES` relate fields;
+    construction refuses anything else with a one-line SnnmapError.
+    """
+
+    reaction_frames: int = field(default=1, metadata=bounded(REACTION))
+    anticipation: float = field(default=0.8, metadata=bounded(ANTICIPATION))
+    start_tolerance: float = field(default=math.radians(20.0), metadata=bounded(Bound(0.01, 0.6, "rad")))
+    stop_tolerance: tuple[float, float] = field(default=(math.radians(3.0), math.radians(10.0)),
+                                                metadata=bounded(Bound(0.0, 1.5, "rad", count=(2, 2), ordered=True)))
+    overshoot_prob: float = field(default=0.25, metadata=bounded(PROBABILITY))
+    pause_prob: float = field(default=0.012, metadata=bounded(PROBABILITY))
+    pause_frames: tuple[int, ...] = field(default=(2, 4, 6), metadata=bounded(dataclasses.replace(PAUSE, low=2, high=20, count=LISTED)))
+    initial_pause: int = field(default=2, metadata=bounded(PAUSE))
+    initial_pause_prior: tuple[int, ...] = field(default=(), metadata=bounded(dataclasses.replace(PAUSE, count=(0, LISTED[1]))))
+    reverse_prob: float = field(default=0.004, metadata=bounded(PROBABILITY))
+    margin: float = field(default=0.18, metadata=bounded(Bound(0.1, 0.4, "m")))
+    follow_margin: float = field(default=0.10, metadata=bounded(Bound(0.1, 0.4, "m")))
+    goal_radius: float = field(default=0.2, metadata=bounded(Bound(0.02, 1.0, "m")))
 
     def __post_init__(self) -> None:
-        checks = (
-            (self.reaction_frames >= 0, "reaction_frames must be >= 0"),
-            (0.0 <= self.anticipation, "anticipation must be >= 0"),
-            (0.0 < self.start_tolerance < math.pi, "start_tolerance must lie in (0, pi) rad"),
-            (len(self.stop_tolerance) == 2 and 0.0 <= self.stop_tolerance[0] <= self.stop_tolerance[1],
-             "stop_tolerance must be (low, high) with 0 <= low <= high"),
-            (0.0 <= self.overshoot_prob <= 1.0, "overshoot_prob must lie in [0, 1]"),
-            (min(self.pause_prob, self.reverse_prob) >= 0 and self.pause_prob + self.reverse_prob <= 1, "pause_prob + reverse_prob must lie in [0, 1]"),
-            (len(self.pause_frames) > 0 and all(n >= 2 and n % 2 == 0 for n in self.pause_frames), "pause_frames must be even lengths >= 2"),
-            (self.initial_pause >= 0 and all(n >= 0 for n in self.initial_pause_prior), "initial pauses must be >= 0 frames"),
-        )
-        for ok, message in checks:
-            if not ok:
-                raise SnnmapError(f"operator profile: {message}")
+        check_fields(self, "--operator")
+        check_rules(self, PROFILE_RULES, lambda name: ("--operator", getattr(self, name)))
+
+
+PROFILE_RULES: tuple[Rule, ...] = (
+    Rule("pause_prob + reverse_prob", ("pause_prob", "reverse_prob"), lambda p: p.pause_prob + p.reverse_prob, PROBABILITY,
+         "both are drawn on the same straight frames"),
+    Rule("margin - follow_margin", ("margin", "follow_margin"), lambda p: p.margin - p.follow_margin, Bound(0.0, math.inf, "m"),
+         "the operator skips ahead only where a move keeps follow_margin, which a plan with a smaller margin does not"),
+)
 
 
 @dataclass(frozen=True)
 class OperatorSettings:
     """The operators a dataset draws from: fixed ``habits`` plus three per-sequence draws
-    (reaction delay, anticipation, initial pause; in that order from the drive stream)."""
+    (reaction delay, anticipation, initial pause; in that order from the drive stream).
+
+    Ranges as for :class:`OperatorProfile`, plus :data:`SETTINGS_RULES`.
+    """
 
     habits: OperatorProfile = field(default_factory=OperatorProfile)
-    reaction_frames: tuple[int, ...] = (1, 2)
-    reaction_weights: tuple[float, ...] = (0.6, 0.4)
-    anticipation: tuple[float, float] = (0.6, 1.0)
-    initial_pause: tuple[int, ...] = (2, 4, 6, 8)
+    reaction_frames: tuple[int, ...] = field(default=(1, 2), metadata=bounded(dataclasses.replace(REACTION, count=LISTED)))
+    reaction_weights: tuple[float, ...] = field(default=(0.6, 0.4), metadata=bounded(dataclasses.replace(PROBABILITY, count=LISTED)))
+    anticipation: tuple[float, float] = field(default=(0.6, 1.0), metadata=bounded(dataclasses.replace(ANTICIPATION, count=(2, 2), ordered=True)))
+    initial_pause: tuple[int, ...] = field(default=(2, 4, 6, 8), metadata=bounded(dataclasses.replace(PAUSE, count=LISTED)))
 
     def __post_init__(self) -> None:
-        if len(self.reaction_frames) != len(self.reaction_weights) or not math.isclose(sum(self.reaction_weights), 1.0):
-            raise SnnmapError("operator settings: reaction_weights must give one weight per reaction_frames entry, summing to 1")
-        if len(self.anticipation) != 2 or not 0.0 <= self.anticipation[0] <= self.anticipation[1]:
-            raise SnnmapError("operator settings: anticipation must be a range (low, high) with 0 <= low <= high")
-        if not self.initial_pause or min(self.initial_pause) < 0:
-            raise SnnmapError("operator settings: initial_pause must list lengths >= 0")
+        check_fields(self, "--operator")
+        check_rules(self, SETTINGS_RULES, lambda name: ("--operator", getattr(self, name)))
 
     def values(self) -> dict[str, object]:
         """Every setting by name: the habits', then these settings' own (which the per-sequence
@@ -194,20 +206,8 @@ class OperatorSettings:
     def parse(self, items: list[str]) -> OperatorSettings:
         """A copy with ``FIELD=VALUE`` changes (the command line's ``--operator``): a number, or
         comma-separated numbers for a tuple field; angles in radians, as the fields are."""
-        current, changes = self.values(), {}
-        for item in items:
-            name, sep, text = item.partition("=")
-            name = name.strip().replace("-", "_")
-            if not sep or name not in current:
-                raise SnnmapError(f"--operator takes FIELD=VALUE with FIELD one of {', '.join(sorted(current))}, not {item!r}")
-            many = isinstance(current[name], tuple)
-            kind = type(current[name][0] if many else current[name])
-            try:
-                values = tuple(kind(float(v)) if kind is int and float(v).is_integer() else kind(v) for v in text.split(","))
-            except ValueError:
-                raise SnnmapError(f"--operator {name}: {text!r} is not {'a list of ' if many else ''}{kind.__name__}") from None
-            changes[name] = values if many else values[0]
-        return self.replace(**changes)
+        settable = {name: bound for name, bound in {**bounds(OperatorProfile), **bounds(OperatorSettings)}.items() if name not in FIXED}
+        return self.replace(**parse_changes("--operator", items, settable, FIXED))
 
     def draw(self, rng: np.random.Generator) -> OperatorProfile:
         """One sequence's operator: the habits with its reaction delay, anticipation and initial pause."""
@@ -218,6 +218,16 @@ class OperatorSettings:
             initial_pause=int(rng.choice(self.initial_pause)),
             initial_pause_prior=tuple(self.initial_pause),
         )
+
+
+SETTINGS_RULES: tuple[Rule, ...] = (
+    Rule("len(reaction_weights) - len(reaction_frames)", ("reaction_frames", "reaction_weights"),
+         lambda s: len(s.reaction_weights) - len(s.reaction_frames), Bound(0, 0),
+         "give one weight per reaction_frames value, e.g. --operator reaction_frames=3 --operator reaction_weights=1"),
+    Rule("sum(reaction_weights)", ("reaction_weights",), lambda s: round(sum(s.reaction_weights), 9), Bound(1, 1),
+         "the weights are the probabilities of the reaction_frames values"),
+)
+FIXED: dict[str, str] = {"initial_pause_prior": "every sequence sets it to the initial_pause lengths; set --operator initial_pause"}
 
 
 def one_hot(command: tuple[int, int]) -> np.ndarray:

@@ -191,7 +191,7 @@ def write_real_sequence(sequence: Sequence, folder: str | os.PathLike, overwrite
     1/4-mm steps, so reading it back reproduces the arrays and spike images.
     """
     out = Path(folder)
-    with _staging(out, overwrite) as tmp:
+    with _staging(out, overwrite, kind="recording") as tmp:
         t = sequence.times
         cmd = "".join(f"{t[k]:.6f},{int(r)},{int(l)}\n" for k, (r, l) in enumerate(sequence.commands))
         atomic_write(tmp / "commands.csv", lambda h: h.write("t,r,l\n" + cmd), mode="w")

@@ -33,13 +33,13 @@ therefore drifts, which is what the EKF corrects.
 
 from __future__ import annotations
 
-import math
 import dataclasses
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from snnmap.errors import SnnmapError
+from snnmap.data.bounds import Bound, Rule, bounded, bounds, check_fields, check_rules, parse_changes
 
 FORWARD = (1, 1)
 REVERSE = (-1, -1)
@@ -53,36 +53,26 @@ class RoverSpec:
     """Nominal rover geometry and drive; see the module docstring for the sources.
 
     Units: wheel_radius, track (effective, sets the turn rate) and body_radius m,
-    wheel_speed rad/s, motor_tau s, physics_hz Hz; all must be positive.
+    wheel_speed rad/s, motor_tau s, physics_hz Hz. Each field's range is its ``bound``
+    metadata, and :data:`ROVER_RULES` bound the straight speed and the turn rate they give
+    (the operator cannot steer a rover outside those); construction refuses anything else
+    with a one-line SnnmapError.
     """
 
-    wheel_radius: float = 0.033
-    track: float = 0.16
-    wheel_speed: float = 2.0 * math.pi
-    body_radius: float = 0.12
-    motor_tau: float = 0.06
-    physics_hz: float = 100.0
+    wheel_radius: float = field(default=0.033, metadata=bounded(Bound(0.01, 0.2, "m")))
+    track: float = field(default=0.16, metadata=bounded(Bound(0.04, 2.0, "m")))
+    wheel_speed: float = field(default=2.0 * math.pi, metadata=bounded(Bound(0.5, 100.0, "rad/s")))
+    body_radius: float = field(default=0.12, metadata=bounded(Bound(0.02, 0.25, "m")))
+    motor_tau: float = field(default=0.06, metadata=bounded(Bound(0.001, 0.2, "s")))
+    physics_hz: float = field(default=100.0, metadata=bounded(Bound(10.0, 10000.0, "Hz")))
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise SnnmapError(f"rover: {f.name} must be a positive number, not {value!r}")
+        check_fields(self, "--rover")
+        check_rules(self, ROVER_RULES, lambda name: ("--rover", getattr(self, name)))
 
     def parse(self, items: list[str]) -> RoverSpec:
         """A copy with ``FIELD=VALUE`` changes (the command line's ``--rover``; SI units)."""
-        names = [f.name for f in dataclasses.fields(self)]
-        changes = {}
-        for item in items:
-            name, sep, text = item.partition("=")
-            name = name.strip().replace("-", "_")
-            if not sep or name not in names:
-                raise SnnmapError(f"--rover takes FIELD=VALUE with FIELD one of {', '.join(names)}, not {item!r}")
-            try:
-                changes[name] = float(text)
-            except ValueError:
-                raise SnnmapError(f"--rover {name}: {text!r} is not a number") from None
-        return dataclasses.replace(self, **changes)
+        return dataclasses.replace(self, **parse_changes("--rover", items, bounds(RoverSpec)))
 
     @property
     def speed(self) -> float:
@@ -99,6 +89,14 @@ class RoverSpec:
         w = np.asarray(wheels, dtype=float)
         r = self.wheel_radius
         return r * (w[..., 0] + w[..., 1]) / 2.0, r * (w[..., 0] - w[..., 1]) / self.track
+
+
+ROVER_RULES: tuple[Rule, ...] = (
+    Rule("the straight speed wheel_radius x wheel_speed", ("wheel_radius", "wheel_speed"), lambda s: s.speed,
+         Bound(0.1, 1.0, "m/s"), "slower, no drive reaches the goal in time; faster, the operator cannot stop short of the walls"),
+    Rule("the in-place turn rate 2 x wheel_radius x wheel_speed / track", ("wheel_radius", "wheel_speed", "track"), lambda s: s.turn_rate,
+         Bound(0.4, 6.0, "rad/s"), "slower, the turns take the whole drive; faster, the operator cannot stop a turn on target"),
+)
 
 
 @dataclass(frozen=True)

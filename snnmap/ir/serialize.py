@@ -13,7 +13,7 @@ from snnmap.ir.graph import Edge, Graph, IRError
 from snnmap.ir.nodes import NODE_TYPES
 
 FORMAT = "snnmap-graph"
-VERSION = 1
+VERSION = 2  # 2: json_sha256 required
 
 
 def save_graph(graph: Graph, path: str | os.PathLike) -> None:
@@ -39,7 +39,7 @@ def save_graph(graph: Graph, path: str | os.PathLike) -> None:
 
 def load_graph(path: str | os.PathLike) -> Graph:
     """Read a graph written by :func:`save_graph`, validate it, and return it."""
-    document, arrays = read_bundle(path, FORMAT, (VERSION,))
+    document, arrays = read_bundle(path, FORMAT, (1, VERSION), unchecked=(1,))
     try:
         nodes = {}
         for doc in document["nodes"]:

@@ -51,6 +51,7 @@ import pandas as pd
 
 from snnmap.atomic import atomic_write
 from snnmap.errors import SnnmapError
+from snnmap.folders import folder_lock
 from snnmap.training.claims import check_claims
 from snnmap.training.stats import mean_std, welch
 
@@ -167,35 +168,36 @@ def write_summary(results: str | os.PathLike) -> dict[str, Path]:
     results = Path(results)
     if not (results / "runs.csv").is_file():
         raise SnnmapError(f"{results} has no runs.csv; point at the -o folder of 'snnmap sweep'")
-    runs = read_runs(results)
-    table = summary_table(runs)
-    tests, per_alpha = welch_table(table), welch_tests(table)
-    chips, claims = chip_table(runs), check_claims(table)
-    files = {}
-    for name, frame in (("summary.csv", table), ("summary_chips.csv", chips), ("summary_claims.csv", claims)):
-        text = frame.to_csv(index=False, float_format="%.6g")
-        atomic_write(results / name, lambda h, text=text: h.write(text), mode="w")
-    payload = {name: json.loads(frame.to_json(orient="records"))
-               for name, frame in (("table", table), ("welch", tests), ("welch_per_alpha", per_alpha), ("chips", chips), ("claims", claims))}
-    atomic_write(results / "summary.json", lambda h: h.write(json.dumps(payload, indent=2) + "\n"), mode="w")
-    atomic_write(results / "summary.md", lambda h: h.write(markdown(table, tests, chips, per_alpha, claims)), mode="w")
-    files.update({k: results / f"summary.{k}" for k in ("csv", "json", "md")})
-    files["chips_csv"] = results / "summary_chips.csv"
-    files["claims_csv"] = results / "summary_claims.csv"
-    files["loss_vs_alpha"] = plot_loss(table, results / "loss_vs_alpha.png", chips)
-    if len(chips):
-        files["mse_vs_energy"] = plot_mse_energy(chips, results / "mse_vs_energy.png")
-    files["spurious_spikes"] = plot_spurious(table, results / "spurious_spikes.png")
-    files["ops_per_frame"] = plot_ops(table, results / "ops_per_frame.png")
-    for gain in sorted(set(runs.loc[runs["model"] == "lidar-snn", "gain"].astype(str))):
-        path = plot_traces(results, training_runs(runs), table, gain, results / f"output_traces_gain-{gain}.png")
-        if path is not None:
-            files[f"output_traces_gain-{gain}"] = path
-    from snnmap.training.html import write_page
+    with folder_lock(results, "snnmap summarize"):
+        runs = read_runs(results)
+        table = summary_table(runs)
+        tests, per_alpha = welch_table(table), welch_tests(table)
+        chips, claims = chip_table(runs), check_claims(table)
+        files = {}
+        for name, frame in (("summary.csv", table), ("summary_chips.csv", chips), ("summary_claims.csv", claims)):
+            text = frame.to_csv(index=False, float_format="%.6g")
+            atomic_write(results / name, lambda h, text=text: h.write(text), mode="w")
+        payload = {name: json.loads(frame.to_json(orient="records"))
+                   for name, frame in (("table", table), ("welch", tests), ("welch_per_alpha", per_alpha), ("chips", chips), ("claims", claims))}
+        atomic_write(results / "summary.json", lambda h: h.write(json.dumps(payload, indent=2) + "\n"), mode="w")
+        atomic_write(results / "summary.md", lambda h: h.write(markdown(table, tests, chips, per_alpha, claims)), mode="w")
+        files.update({k: results / f"summary.{k}" for k in ("csv", "json", "md")})
+        files["chips_csv"] = results / "summary_chips.csv"
+        files["claims_csv"] = results / "summary_claims.csv"
+        files["loss_vs_alpha"] = plot_loss(table, results / "loss_vs_alpha.png", chips)
+        if len(chips):
+            files["mse_vs_energy"] = plot_mse_energy(chips, results / "mse_vs_energy.png")
+        files["spurious_spikes"] = plot_spurious(table, results / "spurious_spikes.png")
+        files["ops_per_frame"] = plot_ops(table, results / "ops_per_frame.png")
+        for gain in sorted(set(runs.loc[runs["model"] == "lidar-snn", "gain"].astype(str))):
+            path = plot_traces(results, training_runs(runs), table, gain, results / f"output_traces_gain-{gain}.png")
+            if path is not None:
+                files[f"output_traces_gain-{gain}"] = path
+        from snnmap.training.html import write_page
 
-    figures = {k: v for k, v in files.items() if v.suffix == ".png"}
-    files["html"] = write_page(results / "summary.html", "snnmap sweep summary", _html_sections(table, tests, chips, per_alpha, claims), figures)
-    return files
+        figures = {k: v for k, v in files.items() if v.suffix == ".png"}
+        files["html"] = write_page(results / "summary.html", "snnmap sweep summary", _html_sections(table, tests, chips, per_alpha, claims), figures)
+        return files
 
 
 CHIP_MD_COLUMNS = ("target", "model", "gain", "alpha", "runs", "bit_exact", "test_mse_mean", "test_mse_std", "onchip_mse_mean",

@@ -13,7 +13,8 @@ Results folder (the driver is its only writer; every file is written atomically)
                           commands, CNN float32) and label_<name> int8 [T, 2]
     summary.{md,csv,json} and *.png   from :func:`snnmap.training.summary.write_summary`
 
-A run counts as trained when ``runs.csv`` has a row for it; its rows are written after the
+While a sweep writes the folder it holds its lock (:func:`snnmap.folders.folder_lock`): a
+second sweep or summary into the same folder is refused. A run counts as trained when ``runs.csv`` has a row for it; its rows are written after the
 model and trace files, one per target with status ``pending``. Each target is then deployed
 (:mod:`snnmap.training.deploy`: compiled on the training folds' frames, verified bit-exactly
 on every test frame, the on-chip MSE and the cost per frame recorded) and its row replaced
@@ -44,6 +45,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import math
 import os
 import signal
 import socket
@@ -56,6 +58,7 @@ import numpy as np
 
 from snnmap.atomic import atomic_write
 from snnmap.errors import SnnmapError
+from snnmap.folders import LOCK, folder_lock
 from snnmap.nn import GAINS
 from snnmap.processes import check_worker, init_worker
 from snnmap.training import train as _train
@@ -65,6 +68,8 @@ from snnmap.training.train import RunResult, RunSpec, TrainSettings
 
 FORMAT = "snnmap-sweep"
 VERSION = 1
+MAX_ALPHAS = 1_000  # a grid finer than this is a typo in the step, not a plan
+MAX_RUNS = 10_000  # each run trains for minutes: more is a cluster-month
 EXECUTORS = ("local", "ray")
 RAY_CONNECT_TIMEOUT_S = 5.0  # how long a Ray --address may take to accept a connection
 RUN_COLUMNS = (
@@ -93,6 +98,12 @@ class SweepPlan:
         wrong = [g for g in self.gains if g not in GAINS]
         if not self.gains or wrong:
             raise SnnmapError(f"gain must be one of {', '.join(GAINS)}{f', not {wrong[0]!r}' if wrong else ''}")
+        if not 1 <= self.folds <= MAX_RUNS:
+            raise SnnmapError(f"folds must be a whole number in 1..{MAX_RUNS:,}, not {self.folds}")
+        count = self.folds * (len(set(self.alphas)) * len(set(self.gains)) + self.cnn)
+        if count > MAX_RUNS:
+            raise SnnmapError(f"the sweep has {count:,} runs ({len(self.alphas):,} alphas x {len(self.gains)} gains x {self.folds} folds"
+                              f"{', plus the CNN' if self.cnn else ''}), over the limit of {MAX_RUNS:,}; sweep fewer alphas or folds")
 
     def runs(self) -> list[RunSpec]:
         """Fold-major, so that an interrupted sweep holds complete comparisons for its first folds."""
@@ -131,6 +142,7 @@ def read_runs(results: str | os.PathLike):
     path = Path(results) / "runs.csv"
     if not path.is_file():
         return pd.DataFrame(columns=list(RUN_COLUMNS))
+    _check_lines(path)
     try:
         blank = {c: [""] for c in ("alpha", *NUMERIC_TARGET_COLUMNS)}
         table = pd.read_csv(path, dtype={"gain": str}, keep_default_na=False, na_values=blank)
@@ -150,6 +162,25 @@ def read_runs(results: str | os.PathLike):
 NUMERIC_TARGET_COLUMNS = tuple(c for c in TARGET_COLUMNS if c not in ("target", "status", "reason", "compiled_dir"))
 NUMERIC_COLUMNS = ("alpha", "fold", "folds", "test_mse", "train_loss", "error_rate", "spurious_rate", "missed_rate", "test_frames",
                    "synaptic_ops_per_frame", "fc2_macs_per_frame", "elapsed_s")
+
+
+def _check_lines(path: Path) -> None:
+    """Refuse a table cut short or spliced from others: every line ends and has the header's number of fields."""
+    import csv
+
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise SnnmapError(f"{path} is not UTF-8 text; it was not written by snnmap sweep: restore it or start a new results folder") from None
+    fix = "restore the file, or delete that line and rerun 'snnmap sweep' with the same -o to redo the run"
+    if text and not text.endswith("\n"):
+        raise SnnmapError(f"{path}: line {text.count(chr(10)) + 1} is cut short (the file does not end with a line break); {fix}")
+    reader = csv.reader(io.StringIO(text))
+    width = len(next(reader, []))
+    for row in reader:
+        if len(row) != width:
+            raise SnnmapError(f"{path}: line {reader.line_num} has {len(row)} fields where the header has {width} "
+                              f"(truncated, or from another table); {fix}")
 
 
 def _check_numbers(path: Path, table) -> None:
@@ -196,7 +227,7 @@ def _check_config(results: Path, config: dict) -> None:
         return
     if results.exists() and not results.is_dir():
         raise SnnmapError(f"{results} is a file; -o needs a results folder")
-    if results.is_dir() and any(results.iterdir()):
+    if results.is_dir() and any(p.name != LOCK for p in results.iterdir()):
         raise SnnmapError(f"{results} is not empty and holds no sweep.json; choose a new or empty results folder")
     atomic_write(path, lambda h: h.write(json.dumps(config, indent=2) + "\n"), mode="w")
 
@@ -257,69 +288,72 @@ def run_sweep(
     if plan.folds > len(data):
         raise SnnmapError(f"cannot split {len(data)} sequences into {plan.folds} folds; use --folds {len(data)} or fewer")
     results = Path(results)
+    if results.exists() and not results.is_dir():
+        raise SnnmapError(f"{results} is a file; -o needs a results folder")
     config = {
         "format": FORMAT, "version": VERSION, "data": {"path": data.root, "manifest_sha256": data.checksum},
         "folds": plan.folds, "split_seed": plan.split_seed, "settings": settings.key(),
     }
-    _check_config(results, config)
-    rows = _pending_rows(read_runs(results).to_dict("records"), targets)
-    trained = {r["run_id"] for r in rows}
-    todo = [spec for spec in plan.runs() if spec.run_id not in trained]
-    if any(s.model == "lidar-snn" and s.alpha == 1.0 and s.gain == "1-alpha" for s in todo):
-        import warnings
+    with folder_lock(results, "snnmap sweep"):
+        _check_config(results, config)
+        rows = _pending_rows(read_runs(results).to_dict("records"), targets)
+        trained = {r["run_id"] for r in rows}
+        todo = [spec for spec in plan.runs() if spec.run_id not in trained]
+        if any(s.model == "lidar-snn" and s.alpha == 1.0 and s.gain == "1-alpha" for s in todo):
+            import warnings
 
-        warnings.warn("alpha 1 with gain 1-alpha has zero input gain: that SNN never fires and always outputs -1; use --gain 1 for the integrate-and-fire limit", stacklevel=2)
-    if executor == "ray" and address:
-        _check_reachable(address)  # before the progress bar, so that the error is the only line
-    planned = {spec.run_id for spec in plan.runs()}
-    backlog = [r for r in rows if r["status"] == "pending" and r["run_id"] in planned]
-    bar = tqdm(total=len(todo), desc="sweep runs", unit="run", disable=not progress)
-    deploys = tqdm(total=len(backlog) + len(todo) * len(targets), desc="deployments", unit="compile", disable=not progress)
+            warnings.warn("alpha 1 with gain 1-alpha has zero input gain: that SNN never fires and always outputs -1; use --gain 1 for the integrate-and-fire limit", stacklevel=2)
+        if executor == "ray" and address:
+            _check_reachable(address)  # before the progress bar, so that the error is the only line
+        planned = {spec.run_id for spec in plan.runs()}
+        backlog = [r for r in rows if r["status"] == "pending" and r["run_id"] in planned]
+        bar = tqdm(total=len(todo), desc="sweep runs", unit="run", disable=not progress)
+        deploys = tqdm(total=len(backlog) + len(todo) * len(targets), desc="deployments", unit="compile", disable=not progress)
 
-    def deploy(pending: list[dict]) -> None:
-        for row in pending:
-            deployment = _deploy(results, data, row, calibration_frames, settings.seed)
-            with _deferred_interrupts() as deferred:
-                row.update(deployment.row())
-                _write_runs(results, rows)
-                deploys.set_postfix(last=f"{row['run_id']} on {row['target']}: {deployment.status}")
-                deploys.update()
-            if deferred:
-                raise KeyboardInterrupt
+        def deploy(pending: list[dict]) -> None:
+            for row in pending:
+                deployment = _deploy(results, data, row, calibration_frames, settings.seed)
+                with _deferred_interrupts() as deferred:
+                    row.update(deployment.row())
+                    _write_runs(results, rows)
+                    deploys.set_postfix(last=f"{row['run_id']} on {row['target']}: {deployment.status}")
+                    deploys.update()
+                if deferred:
+                    raise KeyboardInterrupt
 
-    try:
-        deploy(backlog)
-    except BaseException:
-        bar.close()
-        deploys.close()
-        raise
-    stream = {"local": _local, "ray": _ray}[executor](data, todo, settings, workers, address, progress, threads)
-    try:
-        result, interrupted = next(stream, None), False
-        while result is not None:
-            with _deferred_interrupts() as deferred:
-                model_file, trace_file = _save_result(results, result)
-                base = run_row(result, model_file, trace_file)
-                fresh = [{**base, **Deployment(target, "pending").row()} for target in targets]
-                rows.extend(fresh or [{**base, **Deployment("", "pending").row(), "status": ""}])
-                _write_runs(results, rows)
-                bar.set_postfix(last=f"{result.spec.run_id} mse {result.evaluation.mse:.4f}")
-                bar.update()
-            if not deferred and not interrupted:
-                try:
-                    deploy(fresh)
-                except KeyboardInterrupt:
-                    deferred = [signal.SIGINT]
-            if deferred and not interrupted:
-                interrupted = True  # arrived during the save or a compile: the runner hands over what else has finished, then stops
-                result = _thrown(stream)
-            else:
-                result = next(stream, None)
-    finally:
-        stream.close()
-        bar.close()
-        deploys.close()
-    return rows
+        try:
+            deploy(backlog)
+        except BaseException:
+            bar.close()
+            deploys.close()
+            raise
+        stream = {"local": _local, "ray": _ray}[executor](data, todo, settings, workers, address, progress, threads)
+        try:
+            result, interrupted = next(stream, None), False
+            while result is not None:
+                with _deferred_interrupts() as deferred:
+                    model_file, trace_file = _save_result(results, result)
+                    base = run_row(result, model_file, trace_file)
+                    fresh = [{**base, **Deployment(target, "pending").row()} for target in targets]
+                    rows.extend(fresh or [{**base, **Deployment("", "pending").row(), "status": ""}])
+                    _write_runs(results, rows)
+                    bar.set_postfix(last=f"{result.spec.run_id} mse {result.evaluation.mse:.4f}")
+                    bar.update()
+                if not deferred and not interrupted:
+                    try:
+                        deploy(fresh)
+                    except KeyboardInterrupt:
+                        deferred = [signal.SIGINT]
+                if deferred and not interrupted:
+                    interrupted = True  # arrived during the save or a compile: the runner hands over what else has finished, then stops
+                    result = _thrown(stream)
+                else:
+                    result = next(stream, None)
+        finally:
+            stream.close()
+            bar.close()
+            deploys.close()
+        return rows
 
 
 def _pending_rows(rows: list[dict], targets: tuple[str, ...]) -> list[dict]:
@@ -507,14 +541,23 @@ def _check_reachable(address: str, timeout: float = RAY_CONNECT_TIMEOUT_S) -> No
 
 
 def parse_alphas(text: str) -> tuple[float, ...]:
-    """``"0.1,0.2,...,1.0"`` -> floats; ``a:b:step`` gives the inclusive range."""
+    """``"0.1,0.2,...,1.0"`` -> floats; ``a:b:step`` gives the inclusive range; at most
+    :data:`MAX_ALPHAS` values, each a finite number."""
     try:
         if ":" in text:
             start, stop, step = (float(x) for x in text.split(":"))
-            count = round((stop - start) / step) + 1
-            if count < 1:
+            count = (stop - start) / step + 1
+            if not (math.isfinite(count) and count >= 1):
                 raise ValueError
-            return tuple(round(start + i * step, 10) for i in range(count))
-        return tuple(float(x) for x in text.split(",") if x.strip())
-    except (ValueError, ZeroDivisionError):
+            if count > MAX_ALPHAS:
+                raise SnnmapError(f"--alphas {text} gives {count:,.0f} alphas, over the limit of {MAX_ALPHAS:,}; use a coarser step")
+            alphas = tuple(round(start + i * step, 10) for i in range(round(count)))
+        else:
+            alphas = tuple(float(x) for x in text.split(",") if x.strip())
+        if not all(math.isfinite(a) for a in alphas):
+            raise ValueError
+    except (ValueError, ZeroDivisionError, OverflowError):
         raise SnnmapError(f"--alphas must be comma-separated numbers (0.1,0.2) or start:stop:step, not {text!r}") from None
+    if len(alphas) > MAX_ALPHAS:
+        raise SnnmapError(f"--alphas lists {len(alphas):,} alphas, over the limit of {MAX_ALPHAS:,}; sweep fewer")
+    return alphas
