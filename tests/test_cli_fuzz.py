@@ -113,7 +113,59 @@ def corpus(tmp_path_factory) -> dict[str, Path]:
     (b / "a-file").write_text("x")
     (b / "runs").mkdir()
     (b / "runs" / "runs.csv").write_text("run_id,model,gain\nr0,lidar-snn")
+    _more_bad_files(b, tiny)
     return {"B": b, "TINY": tiny, "OUT": b / "out", "DS": b / "ds"}
+
+
+def _report_variant(source: Path, path: Path, change) -> None:
+    shutil.copytree(source, path)
+    document = json.loads((path / "report.json").read_text())
+    change(document)
+    (path / "report.json").write_text(json.dumps(document))
+
+
+def _runs_table(path: Path, text: str) -> None:
+    path.mkdir()
+    (path / "runs.csv").write_bytes(text.encode("latin-1") if "\xe9" in text else text.encode())
+
+
+def _more_bad_files(b: Path, tiny: Path) -> None:
+    """The files of the reliability issue's cases: edited reports and models, damaged tables,
+    frames of no sample, folders that hold a user's files."""
+    record = torch.load(tiny, weights_only=True)
+    record["state_dict"]["fc1.weight"][0, 0] += 1.0
+    del record["sha256"]  # edited weights, the checksum key deleted: not a file from before checksums
+    torch.save(record, b / "edited-v2.pt")
+    _report_variant(b / "out", b / "report-edited", lambda d: d["totals"].update(energy_pj=d["totals"]["energy_pj"] * 1.05))
+    _report_variant(b / "out", b / "report-unchecked", lambda d: d.pop("json_sha256"))
+    _report_variant(b / "out", b / "report-future", lambda d: d.update(version=99))
+    _report_variant(b / "out", b / "report-list", lambda d: d.update(totals=[1, 2]))
+    shutil.copytree(b / "out", b / "marker-damaged")
+    (b / "marker-damaged" / ".snnmap.json").write_text("{")
+    shutil.copytree(b / "out", b / "user-file-in-out")
+    (b / "user-file-in-out" / "notes.txt").write_text("mine")
+    for bundle in ("program", "qgraph", "graph"):
+        shutil.copytree(b / "out", b / f"{bundle}-unchecked")
+        path = b / f"{bundle}-unchecked" / f"{bundle}.json"
+        path.write_text(json.dumps({k: v for k, v in json.loads(path.read_text()).items() if k != "json_sha256"}))
+    header = "run_id,model,gain,alpha,fold,folds,test_mse,train_loss,error_rate,spurious_rate,missed_rate,test_frames," \
+             "synaptic_ops_per_frame,fc2_macs_per_frame,elapsed_s,device,model_file,trace_file"
+    row = "r0,lidar-snn,1,0.6,0,2,0.1,0.2,0.1,0.05,0.05,10,100,5,1.0,cpu,models/r0.pt,traces/r0.npz"
+    _runs_table(b / "runs-cut", f"{header}\n{row}\n{row[:30]}")
+    _runs_table(b / "runs-short-line", f"{header}\n{row}\n{row[:30]}\n")
+    _runs_table(b / "runs-long-line", f"{header}\n{row},extra\n")
+    _runs_table(b / "runs-foreign", "name,score\nalice,3\n")
+    latin = row.replace("cpu", "caf\xe9")
+    _runs_table(b / "runs-latin1", f"{header}\n{latin}\n")
+    _runs_table(b / "runs-nan", f"{header}\n{row.replace(',0.1,0.2,', ',nan-ish,0.2,')}\n")
+    lidar, kinematics = sample_inputs(3, 1, seed=0)
+    np.savez(b / "batch0.npz", lidar=np.zeros((3, 0, 1, 59, 59), np.float32), kinematics=np.zeros((3, 0, 5), np.float32))
+    np.savez(b / "frames0.npz", lidar=np.zeros((0, 1, 59, 59), np.float32), kinematics=np.zeros((0, 5), np.float32))
+    np.savez(b / "nan.npz", lidar=lidar[:, 0], kinematics=np.full((3, 5), np.nan, np.float32))
+    np.savez(b / "inf.npz", lidar=np.full_like(lidar[:, 0], np.inf), kinematics=kinematics[:, 0])
+    (b / "photos").mkdir()
+    (b / "photos" / "cat.jpg").write_bytes(b"\xff\xd8")
+    (b / "notes.txt").write_text("mine")
 
 
 def _taken_dir(cwd: Path) -> None:
@@ -200,6 +252,84 @@ CASES = [
     ("data show B/corrupt-ds", "is corrupt", None),
     ("summarize B/runs", "runs.csv", None),
     ("summarize B/nowhere", "no runs.csv", None),
+    # output locations: never a file snnmap did not write
+    ("compile TINY --target generic-core --calibration-frames 2 -o B/photos", "was not written by 'snnmap compile' (it holds cat.jpg)", None),
+    ("compile TINY --target generic-core --calibration-frames 2 -o B/user-file-in-out", "holds files snnmap did not write (notes.txt)", None),
+    ("compile TINY --target generic-core -o DS", "is a snnmap dataset folder (written by 'snnmap data generate'), not a compiled folder", None),
+    ("compile TINY --target generic-core -o B/marker-damaged", "not a readable snnmap folder marker", None),
+    ("compile TINY --target generic-core -o B/notes.txt", "exists and is not a folder; choose a new or empty -o OUTDIR", None),
+    ("demo -o B/photos", "was not written by 'snnmap compile' (it holds cat.jpg)", None),
+    ("demo -o DS", "is a snnmap dataset folder", None),
+    ("data generate -o B/photos --overwrite --sequences 1", "was not written by 'snnmap data generate' (it holds cat.jpg)", None),
+    ("data generate -o OUT --overwrite --sequences 1", "is a snnmap compiled folder (written by 'snnmap compile'), not a dataset folder", None),
+    ("data generate -o DS --sequences 1", "already holds a dataset folder; choose a new or empty -o DIR, or pass --overwrite to replace it", None),
+    ("data generate -o B/notes.txt --sequences 1", "exists and is not a folder", None),
+    ("data show DS -o B/photos", "was not written by 'snnmap data show' (it holds cat.jpg)", None),
+    ("data show DS -o OUT", "is a snnmap compiled folder", None),
+    ("new lidar-snn -o B/notes.txt", "notes.txt exists and is not a snnmap model file", None),
+    ("new lidar-snn -o B/tiny.nir", "tiny.nir exists and is not a snnmap model file", None),
+    ("export TINY -o B/notes.txt", "notes.txt exists and is not a NIR (HDF5) file", None),
+    ("export TINY -o TINY", "tiny.pt exists and is not a NIR (HDF5) file", None),
+    ("train --data DS --model lidar-snn -o B/notes.txt", "notes.txt exists and is not a snnmap model file", None),
+    ("train --data DS --model lidar-snn -o B/photos", "is a directory; pass a file name such as model.pt to -o", None),
+    # files read back: checksums
+    ("inspect B/edited-v2.pt", "the model file has no checksum", None),
+    ("compile B/edited-v2.pt --target generic-core", "the model file has no checksum", None),
+    ("export B/edited-v2.pt -o m.nir", "the model file has no checksum", None),
+    ("report B/report-edited", "report.json: the report does not match its checksum (edited or damaged)", None),
+    ("report B/report-edited --format json", "the report does not match its checksum", None),
+    ("report B/report-edited --format csv", "the report does not match its checksum", None),
+    ("report OUT --against B/report-edited", "the report does not match its checksum", None),
+    ("report B/report-edited --against OUT", "the report does not match its checksum", None),
+    ("report B/report-unchecked", "the report has no checksum", None),
+    ("report B/report-future", "version 99", None),
+    ("report B/report-list", "the report does not match its checksum", None),
+    ("verify B/program-unchecked", "program.json: its content has no checksum", None),
+    ("verify B/qgraph-unchecked", "qgraph.json: its content has no checksum", None),
+    # results tables
+    ("summarize B/runs-cut", "runs.csv: line 3 is cut short (the file does not end with a line break)", None),
+    ("summarize B/runs-short-line", "runs.csv: line 3 has 8 fields where the header has 18", None),
+    ("summarize B/runs-long-line", "runs.csv: line 2 has 19 fields where the header has 18", None),
+    ("summarize B/runs-foreign", "it was not written by snnmap sweep", None),
+    ("summarize B/runs-latin1", "runs.csv is not UTF-8 text", None),
+    ("summarize B/runs-nan", "runs.csv: line 2 has test_mse = 'nan-ish', not a number", None),
+    # frames
+    ("verify OUT --input B/batch0.npz", "batch0.npz: holds 3 frames x 0 samples; give at least one frame of one sample", None),
+    ("verify OUT --input B/frames0.npz", "frames0.npz: holds 0 frames x 1 samples", None),
+    ("verify OUT --input B/nan.npz", "input 'kinematics' holds non-finite values (nan or inf)", None),
+    ("verify OUT --input B/inf.npz", "input 'lidar' holds non-finite values (nan or inf)", None),
+    ("compile TINY --target generic-core --input B/batch0.npz", "holds 3 frames x 0 samples", None),
+    ("compile TINY --target generic-core --input B/nan.npz", "holds non-finite values", None),
+    # sweep grids
+    ("sweep --data DS --alphas 0:1:1e-9 -o r", "--alphas 0:1:1e-9 gives 1,000,000,001 alphas, over the limit of 1,000; use a coarser step", None),
+    ("sweep --data DS --alphas 0:1:1e-300 -o r", "over the limit of 1,000", None),
+    ("sweep --data DS --alphas 0:1:0 -o r", "--alphas must be comma-separated numbers", None),
+    ("sweep --data DS --alphas 0:1:-0.1 -o r", "--alphas must be comma-separated numbers", None),
+    ("sweep --data DS --alphas nan -o r", "--alphas must be comma-separated numbers", None),
+    ("sweep --data DS --alphas inf -o r", "--alphas must be comma-separated numbers", None),
+    ("sweep --data DS --alphas 1e400 -o r", "--alphas must be comma-separated numbers", None),
+    ("sweep --data DS --alphas 0:nan:0.1 -o r", "--alphas must be comma-separated numbers", None),
+    ("sweep --data DS --alphas a,b -o r", "--alphas must be comma-separated numbers", None),
+    ("sweep --data DS --alphas 1.5 -o r", "alphas must be a non-empty list of numbers in [0, 1]", None),
+    ("sweep --data DS --alphas , -o r", "alphas must be a non-empty list of numbers in [0, 1]", None),
+    ("sweep --data DS --alphas 0:1:0.002 --folds 20 -o r", "the sweep has 10,040 runs (501 alphas x 1 gains x 20 folds, plus the CNN), "
+                                                         "over the limit of 10,000", None),
+    ("sweep --data DS --alphas 0.1,0.2 --gain 1,1-alpha --folds 6000 -o r", "the sweep has 30,000 runs", None),
+    # other argument values
+    ("verify OUT --workers 0", "expected a positive integer", None),
+    ("verify OUT --frames -2", "expected a positive integer", None),
+    ("compile TINY --target generic-core --calibration-frames 0", "expected a positive integer", None),
+    ("compile B/tiny.nir --target generic-core --dt 0", "dt must be positive", None),
+    ("compile B/tiny.nir --target generic-core --dt nan", "dt must be positive", None),
+    ("compile B/tiny.nir --target generic-core --dt inf", "dt must be positive", None),
+    ("inspect B/tiny.nir --dt -1", "dt must be positive", None),
+    ("report OUT --rtol nan", "expected a relative tolerance >= 0", None),
+    ("report OUT --rtol -1", "expected a relative tolerance >= 0", None),
+    ("report OUT --against OUT --tolerance energy_pj=inf", "expected KEY=RELATIVE_TOLERANCE", None),
+    ("report OUT --against OUT --tolerance =0.1", "expected KEY=RELATIVE_TOLERANCE", None),
+    ("new lidar-snn --alpha nan -o m.pt", "alpha must lie in [0, 1]", None),
+    ("new lidar-snn --alpha inf -o m.pt", "alpha must lie in [0, 1]", None),
+    ("data generate -o d --sequences 0", "expected a positive integer", None),
 ]
 
 
@@ -228,8 +358,13 @@ def test_bad_invocation_is_one_clean_line(corpus, tmp_path, monkeypatch, capsys,
 
 
 def test_the_corpus_is_large_and_its_inputs_are_otherwise_good(corpus, capsys):
-    """The corpus covers at least 40 invocations, and the good files it is made from do work."""
-    assert len(CASES) >= 40
+    """The corpus covers at least 250 invocations (these, and the target-file and generator-setting
+    corpora beside them), and the good files it is made from do work."""
+    import test_generator_bounds
+    import test_target_bounds
+
+    assert len(CASES) >= 120
+    assert len(CASES) + len(test_generator_bounds.CASES) + len(test_target_bounds.CASES) >= 250
     assert main(["verify", str(corpus["OUT"]), "--frames", "3", "--input", str(corpus["B"] / "f3.npz")]) == 0
     assert main(["inspect", str(corpus["B"] / "tiny.nir")]) == 0
     assert "bit-exact: yes" in capsys.readouterr().out

@@ -186,7 +186,7 @@ def test_export_to_an_existing_folder_is_a_one_line_error(tiny_model, tmp_path, 
 def test_data_show_into_an_existing_file_is_a_one_line_error(dataset_dir, tmp_path, capsys):
     (tmp_path / "taken").write_text("keep me")
     code, err = run_main(["data", "show", dataset_dir, "-o", tmp_path / "taken"], capsys)
-    assert code == 2 and err == f"snnmap: error: {tmp_path / 'taken'} exists and is not a folder; choose another -o PNGDIR\n"
+    assert code == 2 and err == f"snnmap: error: {tmp_path / 'taken'} exists and is not a folder; choose a new or empty -o PNGDIR\n"
     assert (tmp_path / "taken").read_text() == "keep me"
 
 
@@ -321,7 +321,7 @@ def test_messages_name_cli_commands_not_python(tiny_compiled, dataset_dir, tmp_p
     (tmp_path / "d").mkdir()
     (tmp_path / "d" / "keep").write_text("x")
     code, err = run_main(["data", "generate", "-o", tmp_path / "d", "--sequences", "1"], capsys)
-    assert code == 2 and err.endswith("already exists and is not empty; choose a new -o DIR or pass --overwrite\n")
+    assert code == 2 and err.endswith("was not written by 'snnmap data generate' (it holds keep); choose a new or empty -o DIR\n")
 
     code, err = run_main(["data", "show", tmp_path / "nowhere"], capsys)
     assert code == 2 and err.endswith(f"does not exist; create one with 'snnmap data generate -o {tmp_path / 'nowhere'}'\n")

@@ -208,7 +208,7 @@ def test_a_version_1_program_with_one_exponent_per_population_still_loads(paper_
 
     compiled, _ = paper_compiled
     save_program(compiled.program, tmp_path)
-    document, arrays = read_bundle(tmp_path / "program.json", "snnmap-program", (2,))
+    document, arrays = read_bundle(tmp_path / "program.json", "snnmap-program", (3,))
     program = compiled.program
     shifts = {pop.name: int(np.unique(program.synapse_shift[np.isin(program.synapse_target, np.arange(pop.offset, pop.offset + pop.size))]).max(initial=0))
               for pop in program.populations}

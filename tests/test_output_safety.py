@@ -232,3 +232,43 @@ def test_report_renders_every_format_from_the_checked_json(compiled, capsys):
     for fmt, stored in (("md", "report.md"), ("csv", "layers.csv")):
         assert main(["report", str(compiled), "--format", fmt]) == 0
         assert capsys.readouterr().out == (compiled / stored).read_text().rstrip("\n") + "\n"
+
+
+# --- one writer per results folder --------------------------------------------------------------
+
+def test_a_results_folder_being_written_is_refused_to_a_second_writer(tmp_path, capsys):
+    from snnmap.folders import folder_lock
+
+    assert main(["data", "generate", "-o", str(tmp_path / "ds"), "--sequences", "2"]) == 0
+    results = tmp_path / "results"
+    with folder_lock(results, "snnmap sweep"):
+        sweep = ["sweep", "--data", tmp_path / "ds", "--alphas", "0.6", "--folds", "2", "--epochs", "1", "-o", results]
+        err = _error(capsys, sweep)
+        assert f"{results} is being written by another snnmap process (snnmap sweep, pid {os.getpid()})" in err
+        (results / "runs.csv").write_text("run_id\n")
+        assert "is being written by another snnmap process" in _error(capsys, ["summarize", results])
+    assert sorted(p.name for p in results.iterdir()) == ["runs.csv"]  # released: the lock file is gone
+
+
+def test_the_lock_of_a_killed_writer_is_taken_over_with_a_warning(tmp_path):
+    from snnmap.folders import LOCK, folder_lock
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True, check=True)
+    tmp_path.joinpath(LOCK).write_text(json.dumps({"pid": int(dead.stdout), "what": "snnmap sweep"}))
+    with pytest.warns(UserWarning, match=f"took over the lock of pid {int(dead.stdout)} \\(snnmap sweep\\), which no longer runs"):
+        with folder_lock(tmp_path, "snnmap summarize"):
+            assert json.loads(tmp_path.joinpath(LOCK).read_text())["pid"] == os.getpid()
+    assert not tmp_path.joinpath(LOCK).exists()
+
+
+def test_a_lock_held_by_another_process_is_named(tmp_path, capsys):
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from snnmap.folders import folder_lock\n"
+                               f"with folder_lock({str(tmp_path)!r}, 'snnmap sweep'):\n    print('held', flush=True); time.sleep(60)"],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "held\n"
+        (tmp_path / "runs.csv").write_text("run_id\n")
+        assert f"(snnmap sweep, pid {holder.pid})" in _error(capsys, ["summarize", tmp_path])
+    finally:
+        holder.kill()
+        holder.wait()
