@@ -78,6 +78,7 @@ def _corrupt_npz(root, name, change):
 def _rehash(root):
     import hashlib
 
+    (root / ".snnmap.json").unlink(missing_ok=True)  # as a folder from before the marker
     manifest = json.loads((root / MANIFEST).read_text())
     for entry in manifest["sequences"]:
         path = root / entry["file"]
@@ -87,15 +88,26 @@ def _rehash(root):
 
 
 def _edit_manifest(root, change):
+    """Edit the manifest as in a folder from before the folder marker, so that the check under test is reached."""
+    (root / ".snnmap.json").unlink(missing_ok=True)
     manifest = json.loads((root / MANIFEST).read_text())
     change(manifest)
     (root / MANIFEST).write_text(json.dumps(manifest))
 
 
+def test_an_edited_manifest_of_a_marked_dataset_is_refused(copy):
+    manifest = json.loads((copy / MANIFEST).read_text())
+    manifest["fps"] = 20
+    (copy / MANIFEST).write_text(json.dumps(manifest))
+    with pytest.raises(SnnmapError, match="manifest.json: its content does not match the checksum snnmap recorded"):
+        load_dataset(copy)
+
+
 BAD = {
     "missing folder": (lambda r: shutil.rmtree(r), "does not exist"),
     "missing manifest": (lambda r: (r / MANIFEST).unlink(), "no manifest.json"),
-    "broken manifest": (lambda r: (r / MANIFEST).write_text("{not json"), "not valid JSON"),
+    "broken manifest": (lambda r: ((r / ".snnmap.json").unlink(), (r / MANIFEST).write_text("{not json")), "not valid JSON"),
+    "edited manifest": (lambda r: (r / MANIFEST).write_text("{not json"), "does not match the checksum snnmap recorded"),
     "wrong format": (lambda r: _edit_manifest(r, lambda m: m.update(format="other")), "has format 'other'"),
     "wrong version": (lambda r: _edit_manifest(r, lambda m: m.update(version=99)), "version 99"),
     "no sequence list": (lambda r: _edit_manifest(r, lambda m: m.update(sequences=[{"name": "x"}])), "'sequences' list"),

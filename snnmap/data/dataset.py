@@ -48,7 +48,7 @@ import numpy as np
 
 from snnmap.atomic import atomic_write
 from snnmap.errors import SnnmapError
-from snnmap.folders import staged_folder
+from snnmap.folders import check_marked_file, file_sha256, staged_folder
 
 FORMAT = "snnmap-lidar-dataset"
 VERSION = 1
@@ -233,6 +233,7 @@ def _read_manifest(root: Path) -> dict:
     path = root / MANIFEST
     if not path.is_file():
         raise SnnmapError(f"{root} has no {MANIFEST}, so it is not an snnmap dataset folder; pass the folder that 'snnmap data generate -o DIR' wrote")
+    check_marked_file(root, MANIFEST)  # the manifest holds every sequence's checksum; the folder's marker holds its own
     try:
         manifest = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -318,14 +319,6 @@ def read_sequence_file(
     )
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def sequence_entries(root: str | os.PathLike) -> list[dict]:
     """The manifest's sequence entries of a dataset folder, in order (format and version checked,
     sequence files not read): each has name, configuration, frames, file and sha256."""
@@ -344,7 +337,7 @@ def load_sequence(root: str | os.PathLike, entry: dict, size: int | None = None)
     path = root / str(entry["file"])
     if not path.is_file():
         raise SnnmapError(f"sequence file {entry['file']} listed in {MANIFEST} is missing from {root}; {_FIX}")
-    if _sha256(path) != entry["sha256"]:
+    if file_sha256(path) != entry["sha256"]:
         raise SnnmapError(f"sequence file {entry['file']} is corrupt (its sha256 does not match {MANIFEST}); {_FIX}")
     return read_sequence_file(path, str(entry["name"]), str(entry["configuration"]), int(entry["frames"]), size)
 
