@@ -33,7 +33,7 @@ from snnmap.compilers.qgraph import Encoding, QGraph, SpikingGraph
 from snnmap.compilers.quantize import check_leaks, quantization_summary, quantize, retime
 from snnmap.compilers.synapses import NeuronIndex, Synapses, build_synapses
 from snnmap.compilers.whole_layers import check_fit
-from snnmap.errors import SnnmapError
+from snnmap.errors import InternalError, SnnmapError
 from snnmap.hw_models.neuron import NeuronParams
 from snnmap.hw_models.target import Target
 from snnmap.ir import nodes as ir
@@ -42,8 +42,9 @@ from snnmap.reports.counting import synapse_count
 from snnmap.reference import IntegerRun, run_float, run_reference
 
 
-class PassError(SnnmapError):
-    """A compiler pass produced an inconsistent value (a bug, not bad input)."""
+class PassError(InternalError):
+    """A compiler pass produced an inconsistent value, or failed with an exception that is not
+    a user error: a bug, not bad input."""
 
 
 @dataclass(frozen=True, eq=False)

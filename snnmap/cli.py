@@ -1,4 +1,6 @@
-"""The ``snnmap`` command line. User errors print one line and exit 2; no tracebacks.
+"""The ``snnmap`` command line. User errors print one line and exit 2, with no traceback; an
+internal error (a bug: :class:`snnmap.errors.InternalError` or any exception snnmap did not
+mean to raise) prints its traceback and a request to report it, and exits 70.
 
 Only the standard library (and snnmap's own standard-library-only modules) is imported at module level: the subcommands (and torch behind
 them) are imported inside :func:`main`, so that Ctrl-C during those imports is handled
@@ -14,6 +16,7 @@ import os
 import signal
 import sys
 import threading
+import traceback
 import warnings
 from collections.abc import Iterator, Sequence
 
@@ -23,6 +26,7 @@ from snnmap.errors import SnnmapError
 
 INTERRUPTED = 130  # 128 + SIGINT, as a shell reports a process killed by Ctrl-C
 BROKEN_PIPE = 141  # 128 + SIGPIPE, as a shell reports `seq 1000000 | head`
+INTERNAL_ERROR = 70  # EX_SOFTWARE in sysexits.h
 
 
 class Parser(argparse.ArgumentParser):
@@ -63,7 +67,8 @@ SYSTEM_ERRORS = {
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; return its exit status (0, 1 for a verify mismatch, 2 for a user error
     or an operating-system error of the user's environment (read-only, full, closed stdout),
-    130 when interrupted by SIGINT or SIGTERM, 141 when the reader of stdout went away)."""
+    70 for an internal error (a bug), 130 when interrupted by SIGINT or SIGTERM, 141 when the
+    reader of stdout went away)."""
     if sys.stdout is None:
         print("snnmap: error: standard output is closed; run snnmap with it open (redirect it to a file or /dev/null)",
               file=sys.stderr)
@@ -81,7 +86,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return BROKEN_PIPE
         except OSError as exc:
             if exc.errno not in SYSTEM_ERRORS:
-                raise
+                return _internal_error()
             message = _system_error(exc)
             if hasattr(exc, "snnmap_stream"):
                 _silence_stdout()  # its unwritten output must not fail again at exit
@@ -92,7 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             # lazy attributes turn it into a RecursionError); it is still an interrupt.
             if interrupts:
                 return _interrupted()
-            raise
+            return _internal_error()
 
 
 def _run(argv: list[str]) -> int:
@@ -111,6 +116,14 @@ def _system_error(exc: OSError) -> str:
     where = destination(exc.filename) if exc.filename is not None else getattr(exc, "snnmap_stream", "writing a file")
     reason = exc.strerror or os.strerror(exc.errno)
     return f"{where}: {reason[0].lower() + reason[1:]}; {SYSTEM_ERRORS[exc.errno]}"
+
+
+def _internal_error() -> int:
+    """Print the exception being handled with its traceback and a request to report it."""
+    traceback.print_exc()
+    print(f"snnmap: internal error (a bug in snnmap {__version__}, not in your input); please report it with the "
+          "traceback above and the command that caused it", file=sys.stderr)
+    return INTERNAL_ERROR
 
 
 def _interrupted() -> int:

@@ -51,7 +51,7 @@ def seconds(text: str) -> float:
 
 def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     """MODEL and the options that say how to read it (.pt pickles, .nir time constants)."""
-    parser.add_argument("model", metavar="MODEL", help="model file (.pt or .nir)")
+    parser.add_argument("model", metavar="MODEL", help="model file: .pt, .nir, or .json (snnmap's IR bundle, from 'snnmap export -o FILE.json')")
     parser.add_argument("--trust-pickle", action="store_true", help="allow a pickled torch.nn.Module (runs code from the file)")
     parser.add_argument("--dt", type=seconds, metavar="DT", help="for .nir models: the time step in seconds that turns time "
                         "constants into alpha (default: the one the file records, else 1e-4)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 from snnmap.commands.args import seconds
@@ -16,10 +17,30 @@ def _is_hdf5(path: Path) -> bool:
         return handle.read(len(HDF5_SIGNATURE)) == HDF5_SIGNATURE
 
 
+def _is_graph_bundle(path: Path) -> bool:
+    """Whether ``path`` is the document half of a snnmap IR bundle (its format tag says so)."""
+    from snnmap.ir.serialize import FORMAT
+
+    try:
+        return json.loads(path.read_text(encoding="utf-8")).get("format") == FORMAT
+    except (ValueError, UnicodeDecodeError, AttributeError):
+        return False
+
+
 def cmd_export(args: argparse.Namespace) -> int:
     from snnmap.frontends import load_graph
     from snnmap.frontends.nir_export import write_nir
 
+    output = Path(args.output)
+    if output.suffix.lower() == ".json":
+        from snnmap.ir.serialize import save_graph
+
+        check_output_file(output, "a snnmap IR bundle", _is_graph_bundle, "model.json")
+        check_output_file(output.with_suffix(".npz"), "the arrays of a snnmap IR bundle", lambda p: _is_graph_bundle(output), "model.json")
+        graph = load_graph(args.model, trust_pickle=args.trust_pickle)
+        save_graph(graph, output)
+        print(f"wrote {output} + {output.with_suffix('.npz').name}: snnmap IR bundle of {len(graph.nodes)} nodes")
+        return 0
     check_output_file(args.output, "a NIR (HDF5) file", _is_hdf5, "model.nir")
     graph = load_graph(args.model, trust_pickle=args.trust_pickle)
     exported = write_nir(graph, args.output, dt=args.dt, discretisation=args.discretisation)
@@ -31,11 +52,12 @@ def cmd_export(args: argparse.Namespace) -> int:
 def register(sub) -> None:
     from snnmap.frontends.nir import DEFAULT_DT, DISCRETISATIONS
 
-    export = sub.add_parser("export", help="write a model as a NIR graph (.nir)",
-                            description="Lower MODEL to the IR and write it as a NIR 1.x graph: LIF leaks become time constants "
-                                        "for the time step DT, max pooling a SumPool2d + LIF, a Concat split weights.")
-    export.add_argument("model", metavar="MODEL", help="model file (.pt or .nir)")
-    export.add_argument("-o", "--output", required=True, metavar="FILE", help="NIR file to write (.nir)")
+    export = sub.add_parser("export", help="write a model as a NIR graph (.nir) or as snnmap's IR bundle (.json)",
+                            description="Lower MODEL to the IR and write it as a NIR 1.x graph (FILE.nir: LIF leaks become time "
+                                        "constants for the time step DT, max pooling a SumPool2d + LIF, a Concat split weights) or "
+                                        "as snnmap's own IR bundle (FILE.json + FILE.npz, checksummed: every command reads it).")
+    export.add_argument("model", metavar="MODEL", help="model file (.pt, .nir or .json)")
+    export.add_argument("-o", "--output", required=True, metavar="FILE", help="file to write: .nir for NIR, .json for the IR bundle")
     export.add_argument("--dt", type=seconds, default=DEFAULT_DT, metavar="DT",
                         help=f"time step in seconds (default {DEFAULT_DT:g}, as snnTorch assumes)")
     export.add_argument("--discretisation", choices=DISCRETISATIONS, default="euler",

@@ -13,8 +13,14 @@ from snnmap.ir.graph import Graph
 def load_graph(path: str | os.PathLike, *, trust_pickle: bool = False, dt: float | None = None,
                discretisation: str | None = None) -> Graph:
     """The float IR of a model file: ``.nir`` through the NIR reader (``dt`` and
-    ``discretisation`` as :func:`snnmap.frontends.nir.read_nir` takes them), anything else as
-    an snnmap model file (``.pt``) through the torch.fx frontend."""
+    ``discretisation`` as :func:`snnmap.frontends.nir.read_nir` takes them), ``.json`` as
+    snnmap's own IR bundle (``NAME.json`` + ``NAME.npz``, checksummed, from ``snnmap export
+    -o NAME.json`` or :func:`snnmap.ir.save_graph`: any network, no code run on load),
+    anything else as an snnmap model file (``.pt``) through the torch.fx frontend."""
+    if Path(path).suffix.lower() == ".json":
+        from snnmap.ir.serialize import load_graph as load_bundle
+
+        return load_bundle(path)
     if Path(path).suffix.lower() == ".nir":
         from snnmap.frontends.nir import read_nir
 
