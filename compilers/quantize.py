@@ -401,6 +401,6 @@ def quantization_summary(network: SpikingGraph, qgraph: QGraph, inputs: Mapping[
         head = (f"the network is (nearly) silent: its output {', '.join(dead)} never fires, so spike agreement 1 and command MSE 0 mean nothing; "
                 if dead else "")
         warnings.warn(f"{head}{len(silent)} of {int((table['kind'] != 'readout').sum())} spiking layers fire no spike on any calibration frame, "
-                      f"float or quantized: {', '.join(silent)}; train the model ('snnmap train') or calibrate on real frames "
-                      "(--input FILE, --calibration-frames N)", QuantizationWarning, stacklevel=2)
+                      f"float or quantized: {', '.join(silent)}; train the model, or calibrate on inputs that make it fire "
+                      "(recorded frames of its task)", QuantizationWarning, stacklevel=2)
     return table
