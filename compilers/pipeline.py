@@ -1,13 +1,15 @@
 """The compiler: one explicit list of passes from a float Graph to a Program.
 
     fold -> lower -> retime -> check leaks -> (check fit) -> quantize -> expand synapses -> partition
-         -> check event order -> (share weight exponents -> quantize -> expand synapses) -> place -> build program
+         -> check event order -> (share weight exponents -> quantize -> expand synapses) -> check design rules
+         -> place -> build program
 
 The two checks refuse, before calibration, what the target cannot hold: a leak its neurons
 cannot represent, and (on a target that maps whole layers) layers that fit no core. Where a
 target's weight memories each hold one exponent (``weight_exponent = "memory"``, Xylo), the
 partition says which projections share a memory, and they are quantized again with its
-exponent (weights only shrink, so the partition still holds).
+exponent (weights only shrink, so the partition still holds). The final quantized network
+then meets the design rules of the chip the target names (:mod:`snnmap.chips.registry`).
 
 Each pass is a plain function; after each one the pipeline checks the value it made
 and, on failure, names the pass and the passes that ran before it.
@@ -22,6 +24,7 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
+from snnmap.chips.registry import check_design_rules
 from snnmap.compilers.fold import fold
 from snnmap.compilers.lower import lower
 from snnmap.compilers.memory import shared_shifts
@@ -147,7 +150,7 @@ def compile_graph(graph: Graph, target: Target, calibration: Mapping[str, np.nda
                   objective: Objective = "energy") -> Compiled:
     """Run every pass on ``graph`` for ``target``, calibrating on ``calibration`` ``{input: [T, B, ...]}``,
     partitioning for ``objective`` (see :mod:`snnmap.compilers.objectives`); ``progress`` shows a bar on a terminal."""
-    with tqdm(total=10 + target.whole_layers + 3 * (target.neuron.weight_exponent == "memory"), desc="compile", disable=None if progress else True, leave=False) as bar:
+    with tqdm(total=11 + target.whole_layers + 3 * (target.neuron.weight_exponent == "memory"), desc="compile", disable=None if progress else True, leave=False) as bar:
         return _run_passes(graph, target, calibration, seed, bar, objective)
 
 
@@ -193,6 +196,7 @@ def _run_passes(graph: Graph, target: Target, calibration: Mapping[str, np.ndarr
         if any(shifts[p.name] != p.shift for p in qgraph.projections if p.name in shifts):
             qgraph = run("quantize", quantize, spiking, target, calibration, float_run, shifts, check=_check_qgraph)
             integer_run, synapses, rates = integer_side(qgraph)
+    run("check design rules", check_design_rules, qgraph, target)
     summary = quantization_summary(spiking, qgraph, calibration, float_run, integer_run)  # of the final qgraph: its warnings once
     hop_costs = (target.energy.hop_east_west_pj, target.energy.hop_north_south_pj)
     placement = run("place", place, core_traffic(part, index, rates), target.chip, seed=seed, hop_costs=hop_costs, slots=part.core_slot)

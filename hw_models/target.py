@@ -14,6 +14,12 @@ cores of the [core] kind. A core's weight memories are ``[[core.memory]]`` (or
 memory of ``synapse_memory_bits`` for every synapse, as before. [sources] maps a dotted field path (``core.neurons_per_core``, or a
 table name such as ``energy``) to its citation; it may be empty. Built-in targets are the
 files in `snnmap.hw_models.targets`, read with importlib.resources.
+
+Chip module. ``chip.module`` (default "": none) names the registered chip module whose design
+rules the compiler applies and whose simulators ``verify --against`` offers
+(:mod:`snnmap.chips.registry`: ``xylo-audio2``, ``speck``, or one a package registers); a
+file that describes a variant of a registered chip names it too, since neither a file's name
+nor its target name selects one.
 """
 
 from __future__ import annotations
@@ -61,9 +67,13 @@ class Chip:
     mesh_cols: int = bounded(1, 1 << 16)
     max_chips: int = bounded(1, 1 << 20)
     input_channels: int = bounded(0, 1 << 32, default=0)  # network input channels the chip takes (0: no chip-level limit)
+    module: str = ""  # the registered chip module (snnmap.chips.registry) of its design rules and simulators; "": none
 
     def __post_init__(self) -> None:
         check_fields(self)
+        if self.module and not _NAME.fullmatch(self.module):
+            raise FieldError("Chip", "module", f"= {toml_repr(self.module)} is not a chip name; use a registered chip such as "
+                             '"xylo-audio2", or "" for none')
         if self.mesh_rows * self.mesh_cols * self.cores_per_tile < self.cores_per_chip:
             raise FieldError(
                 "Chip",

@@ -15,10 +15,14 @@ only ever added. The command line is a thin layer over the same calls.
   user's own tests: fail with the first mismatching neuron, or with a readable table of the
   report totals that moved past their tolerances.
 
-Inputs (``calibration`` and ``inputs``) are any of: ``None`` (seeded generated LIDAR frames,
-32), an ``int`` N (N generated frames), a mapping ``{input name: array [T, B, ...] or
-[T, ...]}``, a frames ``.npz`` path, or a dataset folder (compile: its sequences cut to one
-length; verify: every frame of every sequence, one at a time).
+Inputs (``calibration`` and ``inputs``) are any of: ``None`` (32 seeded generated frames),
+an ``int`` N (N generated frames), a mapping ``{input name: array [T, B, ...] or [T, ...]}``,
+a frames ``.npz`` path, or a dataset folder (compile: its sequences cut to one length;
+verify: every frame of every sequence, one at a time). Generated frames are sized from the
+network's inputs (:func:`snnmap.inputs.generated_inputs`): Bernoulli spikes at rate 0.1 per
+step on a spike input, standard normal values on a dense one (an input is dense where the
+model declares it so, else spikes), and the simulated LIDAR drives for a network with the
+LidarSNN's two inputs. Error messages name the argument (``calibration=``, ``inputs=``).
 """
 
 from __future__ import annotations
@@ -86,21 +90,24 @@ def _graph(model_or_path: Any, trust_pickle: bool = False) -> Graph:
     raise SnnmapError(f"compile takes an nn.Module, a snnmap Graph or a model file path (.pt or .nir), not {type(model_or_path).__name__}")
 
 
-def _inputs(spec: Inputs, shapes: Mapping[str, tuple[int, ...]], batch: int, seed: int, what: str) -> dict[str, np.ndarray]:
-    """Resolve one of the input forms of the module doc to ``{name: [T, B, ...] float32}``."""
+def _inputs(spec: Inputs, shapes: Mapping[str, tuple[int, ...]], encodings: Mapping[str, str], batch: int, seed: int,
+            what: str) -> dict[str, np.ndarray]:
+    """Resolve one of the input forms of the module doc to ``{name: [T, B, ...] float32}``;
+    ``encodings`` ("spikes" or "dense" per input) shape generated frames, ``what`` is the
+    argument's name in the messages."""
     from snnmap.inputs import DEFAULT_FRAMES, checked_arrays, generated_inputs, read_inputs
 
     if spec is None:
-        return generated_inputs(shapes, DEFAULT_FRAMES, batch, seed)
+        return generated_inputs(shapes, DEFAULT_FRAMES, batch, seed, encodings)
     if isinstance(spec, bool) or (isinstance(spec, int) and spec < 1):
-        raise SnnmapError(f"{what} as a frame count must be a positive integer, not {spec!r}")
+        raise SnnmapError(f"{what}= as a frame count must be a positive integer, not {spec!r}")
     if isinstance(spec, int):
-        return generated_inputs(shapes, spec, batch, seed)
+        return generated_inputs(shapes, spec, batch, seed, encodings)
     if isinstance(spec, (str, os.PathLike)):
-        return read_inputs(spec, shapes)
+        return read_inputs(spec, shapes, path_flag=f"{what}=")
     if isinstance(spec, Mapping):
         return checked_arrays(spec, shapes, what)
-    raise SnnmapError(f"{what} must be None, a frame count, a mapping of arrays, a frames .npz or a dataset folder, not {type(spec).__name__}")
+    raise SnnmapError(f"{what}= must be None, a frame count, a mapping of arrays, a frames .npz or a dataset folder, not {type(spec).__name__}")
 
 
 def compile(model_or_path: nn.Module | Graph | str | os.PathLike[str], target: str | os.PathLike[str] = DEFAULT_TARGET,
@@ -109,20 +116,23 @@ def compile(model_or_path: nn.Module | Graph | str | os.PathLike[str], target: s
     """Compile ``model_or_path`` for ``target`` (a built-in name or a ``.toml`` file), partitioned
     for ``objective`` ("energy", "cores" or "latency", as ``snnmap compile --objective``).
 
-    Calibrates the quantizer on ``calibration`` (default: 32 generated frames x 4 drives) and
-    builds the cost report on ``evaluation`` (default: the calibration frames when they were
-    given, else 32 other generated frames). With ``output``, writes the folder ``snnmap compile
+    Calibrates the quantizer on ``calibration`` (default: 32 generated frames x 4 samples,
+    sized from the model's inputs as the module doc says) and builds the cost report on
+    ``evaluation`` (default: the calibration frames when they were given, else 32 other
+    generated frames, seed + 1). With ``output``, writes the folder ``snnmap compile
     -o`` writes (``verify`` and ``report`` take it). Bad input is a one-line
     :class:`~snnmap.errors.SnnmapError` (a target that cannot take the model says why)."""
     from snnmap.compilers.pipeline import compile_graph
     from snnmap.hw_models import load_target
+    from snnmap.inputs import graph_encodings
     from snnmap.reports.cost import cost_report
     from snnmap.sim import simulate
 
     graph = _graph(model_or_path, trust_pickle)
     shapes = {name: graph.nodes[name].shape for name in graph.input_names}
-    frames = _inputs(calibration, shapes, 4, seed, "calibration")
-    shown = _inputs(evaluation, shapes, 1, seed + 1, "evaluation") if evaluation is not None or calibration is None else frames
+    encodings = graph_encodings(graph)
+    frames = _inputs(calibration, shapes, encodings, 4, seed, "calibration")
+    shown = _inputs(evaluation, shapes, encodings, 1, seed + 1, "evaluation") if evaluation is not None or calibration is None else frames
     if output is not None:
         from snnmap.compilers.program import load_program
         from snnmap.compilers.qgraph import load_qgraph
@@ -152,27 +162,27 @@ def _compiled(compiled_or_dir: CompiledModel | str | os.PathLike[str]) -> tuple[
 def verify(compiled_or_dir: CompiledModel | str | os.PathLike[str], inputs: Inputs = None, *, against: str = "reference",
            seed: int = 0, workers: int | None = None, progress: bool = False) -> Verdict:
     """Run the compiled model on the event simulator and on ``against`` (``"reference"``: the
-    PyTorch integer reference; ``"xylosim"``: SynSense's XyloSim; ``"sinabs"``: sinabs' model of
-    Speck) on ``inputs`` (default 32
-    generated frames) and compare every spike, readout and final state. A dataset folder is
+    PyTorch integer reference; else a simulator the compiled target offers, ``"xylosim"`` (SynSense's
+    XyloSim) for xylo-audio2, ``"sinabs"`` (sinabs' model of Speck) for speck; another name is a
+    one-line SnnmapError listing the target's) on ``inputs`` (default 32 generated frames, sized from the program's inputs as the
+    module doc says) and compare every spike, readout and final state. A dataset folder is
     verified one sequence at a time from zero state on ``workers`` processes (a compiled
     folder is needed for that). ``verdict.exact`` says whether they agree; ``verdict.line()``
     says what was compared and the first difference."""
-    from snnmap.outputs import VERIFY_AGAINST, expected_run
+    from snnmap.outputs import expected_run
     from snnmap.sim import simulate
     from snnmap.verify import compare
 
-    if against not in VERIFY_AGAINST:
-        raise SnnmapError(f"against must be one of {', '.join(map(repr, VERIFY_AGAINST))}, not {against!r}")
     program, qgraph, outdir = _compiled(compiled_or_dir)
+    run = expected_run(against, program.target)
     if isinstance(inputs, (str, os.PathLike)) and Path(inputs).is_dir():
         if outdir is None:
             raise SnnmapError("verifying a dataset folder needs a compiled folder; compile with output=OUTDIR and pass that")
         from snnmap.verify_dataset import verify_dataset
 
         return verify_dataset(outdir, inputs, against=against, workers=workers, progress=progress)
-    frames = _inputs(inputs, {p.name: tuple(p.shape) for p in program.inputs}, 1, seed, "inputs")
-    return compare(simulate(program, frames), expected_run(against)(qgraph, frames), [p.name for p in program.populations], against)
+    frames = _inputs(inputs, {p.name: tuple(p.shape) for p in program.inputs}, {p.name: p.encoding for p in program.inputs}, 1, seed, "inputs")
+    return compare(simulate(program, frames), run(qgraph, frames), [p.name for p in program.populations], against)
 
 
 def report(compiled_or_dir: CompiledModel | str | os.PathLike[str], inputs: Inputs = None, *, seed: int = 0) -> CostReport:
@@ -188,7 +198,7 @@ def report(compiled_or_dir: CompiledModel | str | os.PathLike[str], inputs: Inpu
 
         return report_from_json(_existing(compiled_or_dir) / "report.json")
     program, _, _ = _compiled(compiled_or_dir)
-    frames = _inputs(inputs, {p.name: tuple(p.shape) for p in program.inputs}, 1, seed, "inputs")
+    frames = _inputs(inputs, {p.name: tuple(p.shape) for p in program.inputs}, {p.name: p.encoding for p in program.inputs}, 1, seed, "inputs")
     return cost_report(program, simulate(program, frames))
 
 

@@ -22,7 +22,7 @@ from collections.abc import Iterator, Sequence
 
 from snnmap import __version__
 from snnmap.atomic import destination
-from snnmap.errors import SnnmapError
+from snnmap.errors import Note, SnnmapError
 
 INTERRUPTED = 130  # 128 + SIGINT, as a shell reports a process killed by Ctrl-C
 BROKEN_PIPE = 141  # 128 + SIGPIPE, as a shell reports `seq 1000000 | head`
@@ -219,7 +219,8 @@ def _silence_stdout() -> None:
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    print(f"snnmap: warning: {message}", file=sys.stderr)
+    kind = "note" if issubclass(category, Note) else "warning"
+    print(f"snnmap: {kind}: {message}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -13,3 +13,8 @@ class SnnmapError(Exception):
 
 class InternalError(Exception):
     """A bug in snnmap, not bad input; the CLI prints its traceback and asks for a report (exit 70)."""
+
+
+class Note(UserWarning):
+    """Not a problem: a default snnmap chose for the user (generated inputs, say), said once
+    so that the choice is never silent; the CLI prints it as ``snnmap: note: ...``."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,6 +23,9 @@ from snnmap.errors import SnnmapError
 from snnmap.folders import check_output_folder, staged_folder
 from snnmap.ir.graph import Graph
 from snnmap.ir.serialize import save_graph
+
+if TYPE_CHECKING:
+    from snnmap.hw_models.target import Target
 
 
 _FIX = "choose a new or empty -o OUTDIR"
@@ -67,28 +71,27 @@ def silence_note(table, outputs: set[str]) -> str:
             "Train the model (`snnmap train`) or calibrate on real frames (`--input FILE`).\n\n")
 
 
-VERIFY_AGAINST = ("reference", "xylosim", "sinabs")  # what verify compares the simulator with
-
-
-def expected_run(against: str) -> Callable:
+def expected_run(against: str, target: Target) -> Callable:
     """What ``verify --against`` compares the simulator with: ``run(qgraph, inputs) -> IntegerRun``,
-    snnmap's integer reference or a vendor or peer simulator (``xylosim``, ``sinabs``)."""
-    if against == "reference":
-        from snnmap.reference import run_reference
+    "reference" (snnmap's integer reference) or a simulator of the chip ``target`` names
+    (:mod:`snnmap.chips.registry`); a one-line SnnmapError naming both where ``target`` offers
+    none by that name."""
+    from snnmap.chips.registry import simulator
 
-        return run_reference
-    if against == "sinabs":
-        from snnmap.chips.speck import sinabs_run
+    return simulator(target, against)
 
-        return sinabs_run
-    from snnmap.chips.xylo import xylosim_run
 
-    return xylosim_run
+def check_against(outdir: str | Path, against: str) -> None:
+    """Refuse ``against`` with :func:`expected_run`'s one line unless the target embedded in the
+    compiled folder ``outdir`` offers it."""
+    from snnmap.compilers.program import load_program
+
+    expected_run(against, load_program(_existing(outdir)).target)
 
 
 def verify_dir(outdir: str | Path, make_inputs: Callable[[dict], dict], against: str = "reference"):
     """Run a compiled folder's program on the event simulator and on ``against`` (snnmap's
-    integer reference, or a vendor simulator such as XyloSim) with ``make_inputs(input shapes)``."""
+    integer reference, or a simulator of the folder's target such as XyloSim) with ``make_inputs(input shapes)``."""
     from snnmap.compilers.program import load_program
     from snnmap.compilers.qgraph import load_qgraph
     from snnmap.sim import simulate
@@ -96,9 +99,10 @@ def verify_dir(outdir: str | Path, make_inputs: Callable[[dict], dict], against:
 
     outdir = _existing(outdir)
     program = load_program(outdir)
+    run = expected_run(against, program.target)
     qgraph = load_qgraph(outdir / "qgraph")
     inputs = make_inputs({port.name: port.shape for port in program.inputs})
-    expected = expected_run(against)(qgraph, inputs)
+    expected = run(qgraph, inputs)
     return compare(simulate(program, inputs), expected, [pop.name for pop in program.populations], against)
 
 

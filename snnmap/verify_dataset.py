@@ -55,7 +55,7 @@ def _load(outdir: str, against: str, root: str, details: bool = False) -> None:
 
     program = load_program(outdir)
     _WORKER.update(program=program, qgraph=load_qgraph(Path(outdir) / "qgraph"), against=against, root=root,
-                   run=expected_run(against),
+                   run=expected_run(against, program.target),
                    layers=[pop.name for pop in program.populations], size=grid_size(root), details=details)
 
 

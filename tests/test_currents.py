@@ -116,7 +116,7 @@ def test_projections_in_one_xylo_memory_share_its_weight_exponent(rng):
     store one weight shift, the one the stronger needs; with a shift per projection they would not."""
     graph = two_current_network(rng, 8, 16, 2, slow_scale=1 / 16)
     xylo = load_target("xylo-audio2")
-    per_projection = dataclasses.replace(xylo, neuron=dataclasses.replace(xylo.neuron, weight_exponent="projection"))
+    per_projection = dataclasses.replace(xylo, chip=dataclasses.replace(xylo.chip, module=""), neuron=dataclasses.replace(xylo.neuron, weight_exponent="projection"))
     shifts = lambda compiled: {p.name: p.shift for p in compiled.qgraph.projections}  # noqa: E731
     own, shared = shifts(_compile(graph, per_projection, np.random.default_rng(1), 8)), shifts(_compile(graph, xylo, np.random.default_rng(1), 8))
     assert own["fast"] > own["slow"]

@@ -17,6 +17,9 @@ comparison reports through the simulator's saturation count.
 sinabs 3.1.3 pins ``nir<=1.0.4`` (snnmap needs ``nir>=1.0.5``) and imports samna at module
 level; the PyPI samna runs pip when imported. So sinabs is installed without its
 dependencies and samna is replaced by empty modules before sinabs is imported.
+
+:data:`CHIP` is the chip module the ``speck`` target names: Speck's design rules
+(:mod:`snnmap.chips.speck_rules`, checked at compile time) and the ``sinabs`` simulator.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from unittest import mock
 
 import numpy as np
 
+from snnmap.chips.base import ChipModule, check_rules
+from snnmap.chips.speck_rules import DESIGN_RULES
 from snnmap.compilers.qgraph import Projection, QGraph
 from snnmap.encoding import check_inputs, quantize_input
 from snnmap.errors import SnnmapError
@@ -62,23 +67,13 @@ def _sinabs():
     return layers, MembraneReset, MembraneSubtract, DynapcnnNetwork
 
 
-def _uniform(values: np.ndarray, name: str, what: str) -> float:
-    flat = np.unique(np.asarray(values))
-    if flat.size != 1:
-        raise SnnmapError(f"layer {name!r} has {flat.size} different {what}s; sinabs' IAF layer has one, compile for a target without per-channel scales")
-    return float(flat[0])
-
-
 def _chip_weight(qgraph: QGraph, p: Projection) -> tuple[np.ndarray, int, tuple, tuple]:
     """(integer weight as the chip stores it, the sum pool before it (1: none), stride, padding)."""
     weight = np.asarray(p.weight, np.int64) * 2**p.shift
     pooled = qgraph.metadata.get("pooled_inputs", {}).get(p.layer)
     if not pooled:
         return weight, 1, p.stride, p.padding
-    k, s = pooled["pool"], pooled["stride"]
-    if k[0] != k[1] or s != k:
-        raise SnnmapError(f"layer {p.layer!r} follows a {k[0]}x{k[1]} pool of stride {s}; sinabs pools square windows that tile, use SumPool2d(k)")
-    k = k[0]
+    k = pooled["pool"][0]
     if p.op == "conv2d":
         chip = weight[:, :, ::k, ::k]
         if not np.array_equal(np.repeat(np.repeat(chip, k, axis=2), k, axis=3), weight):
@@ -93,7 +88,8 @@ def _chip_weight(qgraph: QGraph, p: Projection) -> tuple[np.ndarray, int, tuple,
 
 
 def sinabs_model(qgraph: QGraph):
-    """The torch model (a Sequential) sinabs' ``DynapcnnNetwork`` takes, with snnmap's integers."""
+    """The torch model (a Sequential) sinabs' ``DynapcnnNetwork`` takes, with snnmap's integers; a one-line
+    SnnmapError where the network breaks one of Speck's design rules or is not a chain sinabs can build."""
     import torch
     import torch.nn as nn
 
@@ -101,10 +97,9 @@ def sinabs_model(qgraph: QGraph):
     spec = qgraph.spec
     if spec.synaptic_current or spec.decay != "none":
         raise SnnmapError("sinabs' Speck model has integrate-and-fire neurons without leak or current; compile for the speck target")
-    ports = list(qgraph.inputs.values())
-    if len(ports) != 1 or ports[0].encoding != "spikes":
-        raise SnnmapError("sinabs' Speck model takes one spike input; this network has " + ", ".join(f"{p.name} ({p.encoding})" for p in ports))
-    modules, previous, flat = [], ports[0].name, False
+    check_rules(DESIGN_RULES, qgraph)
+    (port,) = qgraph.inputs.values()
+    modules, previous, flat = [], port.name, False
     for name, pop in qgraph.populations.items():
         into = qgraph.into(name)
         if len(into) != 1 or into[0].src != previous or into[0].delay or into[0].op == "sumpool" or into[0].src_index is not None:
@@ -114,8 +109,6 @@ def sinabs_model(qgraph: QGraph):
         if pool > 1:
             modules.append(layers.SumPool2d(pool))
         bias = np.broadcast_to(pop.bias, pop.shape).reshape(pop.shape[0], -1)
-        if np.any(bias != bias[:, :1]):
-            raise SnnmapError(f"layer {name!r} has a bias that varies over positions; sinabs' layers have one per channel")
         if p.op == "conv2d":
             layer = nn.Conv2d(weight.shape[1] * p.groups, weight.shape[0], weight.shape[2:], stride, padding, p.dilation, p.groups, bias=bool(bias.any()))
         else:
@@ -128,7 +121,7 @@ def sinabs_model(qgraph: QGraph):
             if layer.bias is not None:
                 layer.bias.copy_(torch.from_numpy(bias[:, 0].astype(np.float32)))
         reset = MembraneSubtract() if spec.reset == "subtract" else MembraneReset()
-        modules += [layer, layers.IAFSqueeze(batch_size=1, spike_threshold=_uniform(pop.threshold, name, "threshold"),
+        modules += [layer, layers.IAFSqueeze(batch_size=1, spike_threshold=float(np.asarray(pop.threshold).flat[0]),
                                              min_v_mem=float(spec.state_min), reset_fn=reset)]
         previous = name
     return nn.Sequential(*modules)
@@ -163,3 +156,6 @@ def sinabs_run(qgraph: QGraph, inputs: dict[str, np.ndarray]) -> IntegerRun:
             spikes[name][:, b] = recorded[i].numpy().reshape(steps, *qgraph.populations[name].shape)
             membrane[name][b] = chip_layers[i].spk.v_mem.detach().numpy().reshape(qgraph.populations[name].shape)
     return IntegerRun(spikes, membrane, {name: 0 for name in names})
+
+
+CHIP = ChipModule("speck", DESIGN_RULES, {"sinabs": sinabs_run})

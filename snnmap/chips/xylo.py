@@ -12,6 +12,9 @@ a hidden layer with one current uses synapse 0 and leaves synapse 1 empty.
 :func:`run_xylosim` drives SynSense's XyloSim (pip package ``xylosim``, the ``xylo``
 extra) on that configuration the way Rockpool 3.1's ``XyloSim.from_specification`` does,
 without samna, and returns every step's spikes and final states.
+
+:data:`CHIP` is the chip module the ``xylo-audio2`` target names: Xylo's design rules
+(:mod:`snnmap.chips.xylo_rules`, checked at compile time) and the ``xylosim`` simulator.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from snnmap.chips.base import ChipModule, check_rules
+from snnmap.chips.xylo_rules import DESIGN_RULES, memory_of
 from snnmap.compilers.qgraph import QGraph
 from snnmap.encoding import check_inputs, quantize_input
 from snnmap.errors import SnnmapError
@@ -64,33 +69,21 @@ class XyloRecord:
 
 
 def xylo_configuration(qgraph: QGraph) -> XyloConfiguration:
-    """The Xylo configuration of ``qgraph``; a one-line SnnmapError where the network has no Xylo shape."""
-    spikes = [p for p in qgraph.inputs.values() if p.encoding == "spikes"]
-    if len(spikes) != 1 or len(qgraph.inputs) != 1:
-        raise SnnmapError("a Xylo network has exactly one spike input (up to 16 channels); merge the inputs into one")
-    outputs = set(qgraph.outputs.values())
-    if len(outputs) != 1:
-        raise SnnmapError(f"a Xylo network drives one output population; this one drives {sorted(outputs)}")
-    (output,) = outputs
+    """The Xylo configuration of ``qgraph``; a one-line SnnmapError naming the first of Xylo's design rules it breaks."""
+    check_rules(DESIGN_RULES, qgraph)
+    (port,) = qgraph.inputs.values()
+    (output,) = set(qgraph.outputs.values())
     hidden, cursor = [], 0
     for name, pop in qgraph.populations.items():
-        if pop.kind != "lif" or pop.current_decay is None:
-            raise SnnmapError(f"population {name!r} is not a LIF with a synaptic current; Xylo neurons are current-based LIFs")
-        if pop.currents > (1 if name == output else 2):
-            raise SnnmapError(f"population {name!r} has {pop.currents} synaptic currents; Xylo's hidden neurons have 2, its output neurons 1")
         if name != output:
             hidden.append((name, cursor))
             cursor += pop.size
     first = dict(hidden)
-    n_in, n_out = spikes[0].size, qgraph.populations[output].size
+    n_in, n_out = port.size, qgraph.populations[output].size
     weights = {"in": np.zeros((n_in, cursor, 2), np.int64), "rec": np.zeros((cursor, cursor, 2), np.int64), "out": np.zeros((cursor, n_out), np.int64)}
     shifts: dict[str, set[int]] = {"in": set(), "rec": set(), "out": set()}
     for p in qgraph.projections:
-        if p.op != "linear":
-            raise SnnmapError(f"layer {p.layer!r} is not fully connected; Xylo takes Linear weights only")
-        if p.src == output or (p.dst == output and p.src in qgraph.inputs):
-            raise SnnmapError(f"projection {p.name!r} reads {p.src!r}; Xylo's outputs read hidden neurons only and feed nothing")
-        memory = "in" if p.src in qgraph.inputs else "out" if p.dst == output else "rec"
+        memory = memory_of(qgraph, p)
         shifts[memory].add(p.shift)
         columns = np.arange(p.weight.shape[1]) if p.src_index is None else p.src_index
         pre = columns + (first[p.src] if memory != "in" else 0)
@@ -99,9 +92,6 @@ def xylo_configuration(qgraph: QGraph) -> XyloConfiguration:
         else:
             post = first[p.dst] + np.arange(p.weight.shape[0])
             weights[memory][np.ix_(pre, post, [p.current])] += p.weight.T.astype(np.int64)[:, :, None]
-    for memory, values in shifts.items():
-        if len(values) > 1:
-            raise SnnmapError(f"Xylo has one weight shift for its {memory} weights, this network needs {sorted(values)}")
     flat = lambda name, field: np.broadcast_to(getattr(qgraph.populations[name], field), qgraph.populations[name].shape).ravel()  # noqa: E731
     per_hidden = lambda field: np.concatenate([flat(n, field) for n, _ in hidden]) if hidden else np.zeros(0, np.int64)  # noqa: E731
     per_hidden_const = lambda field: np.concatenate([np.full(qgraph.populations[n].size, getattr(qgraph.populations[n], field)) for n, _ in hidden])  # noqa: E731
@@ -164,3 +154,6 @@ def xylosim_run(qgraph: QGraph, inputs: dict[str, np.ndarray]) -> IntegerRun:
         final = [getattr(r, f"{pool}_current")[-1] for r in records]  # hidden: [2, hidden], synapses 0 and 1
         current[name] = np.stack([cut(c if pool == "output" else c[:currents] if currents > 1 else c[0]) for c in final]).reshape(batch, *(currents,) * (currents > 1), *shape)
     return IntegerRun(spikes, membrane, {name: 0 for name in spikes}, {}, current)
+
+
+CHIP = ChipModule("xylo-audio2", DESIGN_RULES, {"xylosim": xylosim_run})

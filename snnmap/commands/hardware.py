@@ -3,22 +3,39 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import os
+import warnings
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from snnmap.commands.args import add_model_arguments, graph_from_args, positive, seed
+from snnmap.errors import Note
 from snnmap.compilers.objectives import OBJECTIVES
-from snnmap.outputs import VERIFY_AGAINST
 
 
-def _frames(args: argparse.Namespace, shapes: dict, frames: int | None, batch: int, seed: int, flag: str) -> dict:
-    """Generated frames (``frames``, default DEFAULT_FRAMES), or those of ``--input`` (whole
-    unless ``frames`` was given); ``flag`` is the option that set ``frames``."""
-    from snnmap.inputs import DEFAULT_FRAMES, generated_inputs, read_inputs
+def _frames(args: argparse.Namespace, shapes: dict, encodings: Callable[[], Mapping[str, str]], frames: int | None, batch: int,
+            seed: int, flag: str, doing: str | None = None) -> dict:
+    """Generated frames (``frames``, default DEFAULT_FRAMES, spikes or dense per input as
+    ``encodings()`` says), or those of ``--input`` (whole unless ``frames`` was given); ``flag``
+    is the option that set ``frames``. With ``doing`` ("calibrating on"), one warning line on
+    stderr says which generated frames it uses, where :func:`~snnmap.inputs.generated_note` has words for them."""
+    from snnmap.inputs import DEFAULT_FRAMES, generated_inputs, generated_note, read_inputs
 
     if args.input:
-        return read_inputs(args.input, shapes, frames, flag)
-    return generated_inputs(shapes, frames or DEFAULT_FRAMES, batch, seed)
+        return read_inputs(args.input, shapes, frames, flag, "--input")
+    count, kinds = frames or DEFAULT_FRAMES, encodings()
+    note = generated_note(shapes, count, batch, seed, kinds) if doing else None
+    if note:
+        warnings.warn(f"{doing} {note}; pass --input FILE for your own frames", Note)
+    return generated_inputs(shapes, count, batch, seed, kinds)
+
+
+def _program_encodings(outdir: str) -> dict[str, str]:
+    """Each input's encoding as the compiled folder ``outdir`` records it."""
+    from snnmap.compilers.program import load_program
+
+    return {port.name: port.encoding for port in load_program(outdir).inputs}
 
 
 def cmd_targets(args: argparse.Namespace) -> int:
@@ -30,12 +47,16 @@ def cmd_targets(args: argparse.Namespace) -> int:
 
 
 def cmd_compile(args: argparse.Namespace) -> int:
+    from snnmap.inputs import graph_encodings
     from snnmap.outputs import compile_summary, compile_to_dir
 
     graph = graph_from_args(args)
     shapes = {name: graph.nodes[name].shape for name in graph.input_names}
-    calibration = _frames(args, shapes, args.calibration_frames, 4 if not args.input else 1, args.seed, "--calibration-frames")
-    evaluation = _frames(args, shapes, args.calibration_frames, 1, args.seed + 1, "--calibration-frames") if not args.input else calibration
+    encodings = functools.partial(graph_encodings, graph)
+    calibration = _frames(args, shapes, encodings, args.calibration_frames, 4 if not args.input else 1, args.seed, "--calibration-frames",
+                          "calibrating on")
+    evaluation = (_frames(args, shapes, encodings, args.calibration_frames, 1, args.seed + 1, "--calibration-frames")
+                  if not args.input else calibration)
     outdir = Path(args.output or f"{Path(args.model).stem}-{Path(args.target).stem}")
     report = compile_to_dir(graph, args.target, calibration, evaluation, outdir, seed=args.seed, objective=args.objective)
     print(compile_summary(report))
@@ -47,8 +68,10 @@ def cmd_verify(args: argparse.Namespace) -> int:
     from snnmap.outputs import verify_dir
 
     if args.input and Path(args.input).is_dir():
+        from snnmap.outputs import check_against
         from snnmap.verify_dataset import verify_dataset
 
+        check_against(args.outdir, args.against)
         verdict = verify_dataset(args.outdir, args.input, against=args.against, frames=args.frames, sequences=args.sequences,
                                  workers=args.workers)
         print(verdict.line())
@@ -58,7 +81,9 @@ def cmd_verify(args: argparse.Namespace) -> int:
             from snnmap.errors import SnnmapError
 
             raise SnnmapError(f"{flag} {what} a dataset folder; pass --input DATASET_DIR, or drop {flag}")
-    verdict = verify_dir(args.outdir, lambda shapes: _frames(args, shapes, args.frames, 1, args.seed, "--frames"), args.against)
+    encodings = functools.partial(_program_encodings, args.outdir)
+    verdict = verify_dir(args.outdir, lambda shapes: _frames(args, shapes, encodings, args.frames, 1, args.seed, "--frames", "verifying on"),
+                         args.against)
     print(verdict.line())
     return 0 if verdict.exact else 1
 
@@ -153,10 +178,11 @@ def register(sub) -> None:
     ver.add_argument("--sequences", type=positive, metavar="N", help="with a dataset --input: only its first N sequences (default all)")
     ver.add_argument("--workers", type=positive, metavar="N",
                      help=f"with a dataset --input: processes verifying sequences in parallel (default all cores, here {os.cpu_count()})")
-    ver.add_argument("--against", choices=VERIFY_AGAINST, default="reference",
-                     help="what to compare the simulator with: snnmap's PyTorch integer reference (default), SynSense's "
-                          "XyloSim for a network compiled for xylo-audio2 (needs the xylo extra), or sinabs' Speck model for one "
-                          "compiled for speck (pip install --no-deps sinabs==3.1.3 pbr)")
+    ver.add_argument("--against", default="reference", metavar="NAME",
+                     help="what to compare the simulator with: 'reference', snnmap's PyTorch integer reference (default), or a "
+                          "simulator the folder's target offers: built in, xylosim (SynSense's XyloSim, for xylo-audio2; needs the "
+                          "xylo extra) and sinabs (sinabs' Speck model, for speck; pip install --no-deps sinabs==3.1.3 pbr); a "
+                          "third-party chip may offer others")
     ver.set_defaults(run=cmd_verify)
 
     demo = sub.add_parser("demo", help="compile, verify and report the bundled LidarSNN in one go",
