@@ -122,7 +122,7 @@ def measure(name: str, label: str, compiled, program, frames, seconds: float, ex
     from snnmap.reference import run_reference
     from snnmap.reports.cost import cost_report
     from snnmap.sim import simulate
-    from snnmap.verify import compare
+    from snnmap.comparison import compare
 
     qgraph = compiled.qgraph
     trace = simulate(program, frames)

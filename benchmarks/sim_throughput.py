@@ -39,7 +39,7 @@ def main() -> None:
     from snnmap.modelfile import load_model
     from snnmap.reference import run_reference
     from snnmap.sim import simulate
-    from snnmap.verify import compare
+    from snnmap.comparison import compare
 
     calibration, _ = load_frames()
     compiled = compile_graph(from_torch(load_model(bundled(MODEL))), load_target("generic-core"), calibration)

@@ -26,14 +26,14 @@ if TYPE_CHECKING:
                             report_from_json, verify)
     from snnmap.modelfile import load_model, save_model
     from snnmap.reports.cost import CostReport
-    from snnmap.verify import Mismatch, Verdict
+    from snnmap.comparison import Mismatch, Verdict
 
 _LAZY = {
     "load_model": "snnmap.modelfile", "save_model": "snnmap.modelfile",
     "compile": "snnmap.api", "verify": "snnmap.api", "report": "snnmap.api", "report_from_json": "snnmap.api",
     "assert_bit_exact": "snnmap.api", "diff_reports": "snnmap.api", "assert_report_matches": "snnmap.api",
     "CompiledModel": "snnmap.api", "ReportDiff": "snnmap.api",
-    "Verdict": "snnmap.verify", "Mismatch": "snnmap.verify", "CostReport": "snnmap.reports.cost",
+    "Verdict": "snnmap.comparison", "Mismatch": "snnmap.comparison", "CostReport": "snnmap.reports.cost",
 }
 
 __all__ = ["SnnmapError", "__version__", *sorted(_LAZY)]
@@ -44,8 +44,6 @@ def __getattr__(name: str):
     if name in _LAZY:
         import importlib
 
-        if name == "verify":  # the module snnmap.verify, which is callable as the function (see snnmap/verify.py)
-            return importlib.import_module("snnmap.verify")
         return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'snnmap' has no attribute {name!r}")
 

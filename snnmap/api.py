@@ -8,7 +8,7 @@ only ever added. The command line is a thin layer over the same calls.
   a ``.pt`` / ``.nir`` path) onto a target, calibrated on ``calibration``, and returns a
   :class:`CompiledModel` (written to ``output`` as ``snnmap compile -o`` writes it, when given).
 * :func:`verify` runs a compiled model on the event simulator and on the PyTorch integer
-  reference (or XyloSim) and returns a :class:`~snnmap.verify.Verdict`.
+  reference (or XyloSim) and returns a :class:`~snnmap.comparison.Verdict`.
 * :func:`report` is the cost report (:class:`~snnmap.reports.cost.CostReport`) of a compiled
   model: the stored one, or a fresh one on ``inputs``.
 * :func:`assert_bit_exact`, :func:`diff_reports` and :func:`assert_report_matches` are for a
@@ -46,7 +46,7 @@ if TYPE_CHECKING:  # imported for the annotations only: torch and pandas load on
     from snnmap.compilers.qgraph import QGraph
     from snnmap.ir.graph import Graph
     from snnmap.reports.cost import CostReport
-    from snnmap.verify import Verdict
+    from snnmap.comparison import Verdict
 
 Inputs = Union[None, int, Mapping[str, "np.ndarray"], str, "os.PathLike[str]"]
 ReportLike = Union["CompiledModel", "CostReport", Mapping[str, Any], str, "os.PathLike[str]"]
@@ -171,7 +171,7 @@ def verify(compiled_or_dir: CompiledModel | str | os.PathLike[str], inputs: Inpu
     says what was compared and the first difference."""
     from snnmap.outputs import expected_run
     from snnmap.sim import simulate
-    from snnmap.verify import compare
+    from snnmap.comparison import compare
 
     program, qgraph, outdir = _compiled(compiled_or_dir)
     run = expected_run(against, program.target)

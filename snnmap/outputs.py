@@ -68,7 +68,7 @@ def silence_note(table, outputs: set[str]) -> str:
     head = (f"the network is (nearly) silent: its output {', '.join(dead)} never fires on the calibration frames, "
             "so the spike agreement of 1 and command MSE of 0 below mean nothing. " if dead else "")
     return (f"> **Warning:** {head}Silent layers (no spike on any calibration frame, float or quantized): {', '.join(silent)}. "
-            "Train the model (`snnmap train`) or calibrate on real frames (`--input FILE`).\n\n")
+            "Train the model, or calibrate on inputs that make it fire (recorded frames of its task).\n\n")
 
 
 def expected_run(against: str, target: Target) -> Callable:
@@ -95,7 +95,7 @@ def verify_dir(outdir: str | Path, make_inputs: Callable[[dict], dict], against:
     from snnmap.compilers.program import load_program
     from snnmap.compilers.qgraph import load_qgraph
     from snnmap.sim import simulate
-    from snnmap.verify import compare
+    from snnmap.comparison import compare
 
     outdir = _existing(outdir)
     program = load_program(outdir)

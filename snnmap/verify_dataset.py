@@ -28,7 +28,7 @@ import numpy as np
 
 from snnmap.errors import SnnmapError
 from snnmap.processes import check_worker, init_worker
-from snnmap.verify import Verdict, combine
+from snnmap.comparison import Verdict, combine
 
 _WORKER: dict[str, Any] = {}  # a worker's program, qgraph, comparison function and dataset root
 
@@ -75,7 +75,7 @@ def _verify_sequence(task: tuple[int, dict, int | None]) -> tuple[int, str, Verd
     in place of the verdict in a worker loaded with ``details``."""
     from snnmap.data.dataset import load_sequence
     from snnmap.sim import simulate
-    from snnmap.verify import compare
+    from snnmap.comparison import compare
 
     check_worker()
     index, entry, cap = task

@@ -128,8 +128,8 @@ def test_report_against_a_stored_report_on_the_command_line(compiled, tmp_path, 
         assert err.startswith("snnmap: error:") and err.count("\n") == 1
 
 
-def test_import_snnmap_stays_light_and_verify_is_callable():
-    code = ("import sys, snnmap; assert 'torch' not in sys.modules; import snnmap.verify as module; "
-            "assert callable(snnmap.verify) and snnmap.verify is module and module.Verdict is snnmap.Verdict; "
+def test_import_snnmap_stays_light_and_verify_is_the_function():
+    code = ("import sys, snnmap; assert 'torch' not in sys.modules; import snnmap.comparison as module; "
+            "from snnmap.api import verify; assert snnmap.verify is verify and module.Verdict is snnmap.Verdict; "
             "assert {'compile', 'verify', 'report', 'assert_bit_exact', 'assert_report_matches', 'diff_reports'} <= set(snnmap.__all__)")
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -260,7 +260,7 @@ def test_readouts_are_membranes_and_compile_bit_exactly(tmp_path, rng, kind):
     from snnmap.hw_models import load_target
     from snnmap.reference import run_reference
     from snnmap.sim import simulate
-    from snnmap.verify import compare
+    from snnmap.comparison import compare
 
     n_in, n, steps, dt = 6, 3, 30, 1e-4
     vec = lambda v: np.full(n, v, np.float32)  # noqa: E731
@@ -395,7 +395,7 @@ def test_a_scale_before_a_recurrent_neuron_scales_only_its_feed_forward_input(rn
     from snnmap.hw_models import load_target
     from snnmap.reference import run_reference
     from snnmap.sim import simulate
-    from snnmap.verify import compare
+    from snnmap.comparison import compare
 
     compiled = compile_graph(graph, load_target("generic-core"), {"input": x})
     assert compare(simulate(compiled.program, {"input": x}), run_reference(compiled.qgraph, {"input": x}), ["lif"]).exact
@@ -517,7 +517,7 @@ def test_a_foreign_file_with_a_two_layer_cycle_gets_its_delay_on_the_feedback_ed
     from snnmap.hw_models import load_target
     from snnmap.reference import run_reference
     from snnmap.sim import simulate
-    from snnmap.verify import compare
+    from snnmap.comparison import compare
 
     w = lambda *shape: (rng.standard_normal(shape) * 1.5).astype(np.float32)  # noqa: E731
     nodes = {"input": {"type": "Input", "shape": np.array([4])}, "fc1": {"type": "Affine", "weight": w(6, 4), "bias": np.zeros(6, np.float32)},

@@ -195,7 +195,7 @@ def test_a_full_stdout_and_a_closed_stdout_are_one_line_each(tiny, compiled):
 def test_too_many_open_files_is_one_line(compiled):
     """Every file handle taken before the command runs: its first open fails with EMFILE."""
     code = ("import os, sys, resource, snnmap.cli, snnmap.outputs, snnmap.sim, snnmap.reference, snnmap.compilers.program, "
-            "snnmap.compilers.qgraph, snnmap.verify\n"
+            "snnmap.compilers.qgraph, snnmap.comparison\n"
             "resource.setrlimit(resource.RLIMIT_NOFILE, (64, resource.getrlimit(resource.RLIMIT_NOFILE)[1]))\n"
             "held = []\n"
             "while True:\n"

@@ -250,7 +250,7 @@ def test_recurrent_and_cuba_layers_lower_exactly_and_run_bit_exactly(rng):
     from snnmap.reports.counting import sops_from_spikes
 
     assert trace.counters["sops"].sum() == sops_from_spikes(compiled.qgraph, ref.spikes, fresh)[0]  # recurrent SOPs counted once per spike
-    from snnmap.verify import compare
+    from snnmap.comparison import compare
 
     assert set(ref.current) == {"l1"} and compare(trace, ref, list(ref.spikes)).exact
     trace.current["l1"][0].flat[0] += 1

@@ -169,7 +169,7 @@ def _against_sinabs(case: dict, seed: int, calibration_shape: tuple[int, int], e
     snnmap's simulator and on sinabs: (the verdict, sinabs' run)."""
     from snnmap.chips.speck import sinabs_run
     from snnmap.sim import simulate
-    from snnmap.verify import compare
+    from snnmap.comparison import compare
 
     rng = np.random.default_rng(seed)
     events = lambda shape: {"x": (rng.random((*shape, *case["input_shape"])) < 0.1).astype(np.float32)}  # noqa: E731

@@ -108,7 +108,7 @@ def test_a_mismatch_names_the_first_sequence_that_differs(compiled, dataset, tmp
 
 
 def test_the_combined_verdict_names_the_first_sequence_that_differs_in_dataset_order():
-    from snnmap.verify import Mismatch, Verdict, combine
+    from snnmap.comparison import Mismatch, Verdict, combine
 
     ok = Verdict(True, 5, 1, 50, 7, None)
     bad = lambda t: Verdict(False, 4, 1, 40, 3, Mismatch(t, 0, "fc", (1,), "spike", 1, 0))  # noqa: E731

@@ -180,7 +180,7 @@ def test_a_spec_that_is_not_xylos_is_caught_by_xylosim(rng):
     """The same network under snnmap's default current order (leak, then add) disagrees with the chip."""
     from snnmap.chips.xylo import xylosim_run
     from snnmap.sim import simulate
-    from snnmap.verify import compare
+    from snnmap.comparison import compare
 
     graph = xylo_network(rng, 8, 24, 3, True, False)
     base = xylo_like_target()

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-import types
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -98,16 +96,3 @@ def combine(verdicts: list[tuple[str, Verdict]], cap: int | None = None) -> Verd
         first = replace(v.mismatch, sequence=name)
     return Verdict(not differing, sum(v.steps * v.batch for _, v in verdicts), 1, sum(v.neurons for _, v in verdicts),
                    sum(v.spikes for _, v in verdicts), first, verdicts[0][1].against, len(verdicts), len(differing), cap)
-
-
-class _CallableModule(types.ModuleType):
-    """``snnmap.verify`` is this module and the public function :func:`snnmap.api.verify`: the
-    package attribute becomes the module once it is imported, so calling it calls the function."""
-
-    def __call__(self, *args, **kwargs) -> Verdict:
-        from snnmap.api import verify
-
-        return verify(*args, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule
