@@ -71,3 +71,12 @@ def test_difference_interval_is_scipys_welch_interval():
     got = difference_interval(a.mean(), a.std(ddof=1), 5, b.mean(), b.std(ddof=1), 7)
     assert got == pytest.approx((expected.low, expected.high), rel=1e-9)
     assert all(np.isnan(difference_interval(0.1, 0.0, 1, 0.2, 0.1, 5)))
+
+
+def test_an_alpha_run_on_fewer_folds_is_never_the_best():
+    """While a grid is extended, a new alpha with one fold does not displace the fully run ones."""
+    frame = table({0.2: (0.13, 0.03), 0.6: (0.2, 0.01), 1.0: (0.37, 0.02)})
+    partial = table({0.3: (0.10, np.nan)}, cnn=None, runs=1)
+    claims = check_claims(pd.concat([frame, partial], ignore_index=True))
+    assert "best alpha 0.2" in claims.iloc[0]["measured"] and "(n=5)" in claims.iloc[0]["measured"]
+    assert verdicts(claims)[0] == "no"

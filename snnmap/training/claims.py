@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import pandas as pd
 
-from snnmap.training.stats import difference_interval, mean_std, welch
+from snnmap.training.stats import best_alpha_index, difference_interval, mean_std, welch
 
 CLAIM_COLUMNS = ("gain", "claim", "paper", "measured", "rule", "t", "p", "holds")
 
@@ -67,7 +67,7 @@ def _row(gain: str, claim: str, paper: str, measured: str, rule: str, t: float =
 
 
 def _gain_claims(gain: str, snn: pd.DataFrame, cnn: pd.Series | None, paper: PaperFigures) -> list[dict]:
-    best = snn.loc[snn["test_mse_mean"].idxmin()]
+    best = snn.loc[best_alpha_index(snn)]
     best_alpha, best_stats = float(best["alpha"]), _stats(best, "test_mse")
     enough = best_stats[2] >= 2
     at = {round(float(a), 9): row for a, row in snn.set_index("alpha", drop=False).iterrows()}

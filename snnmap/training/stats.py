@@ -36,3 +36,11 @@ def mean_std(row: pd.Series, column: str) -> tuple[float, float]:
     """(mean, sample std) of ``column`` in a :func:`snnmap.training.summary.summary_table` row."""
     mean = "error_rate" if column == "error_rate" else f"{column}_mean"
     return float(row[mean]), float(row[f"{column}_std"])
+
+
+def best_alpha_index(snn: pd.DataFrame):
+    """The index of the best alpha in ``snn`` (summary rows of one gain): the lowest mean test MSE
+    among the alphas run on the most folds, so that an alpha run on fewer folds, while a grid is
+    being extended, is shown but never chosen over fully run ones."""
+    complete = snn[snn["runs"] == snn["runs"].max()]
+    return complete["test_mse_mean"].idxmin()

@@ -53,7 +53,7 @@ from snnmap.atomic import atomic_write
 from snnmap.errors import SnnmapError
 from snnmap.folders import folder_lock
 from snnmap.training.claims import check_claims
-from snnmap.training.stats import mean_std, welch
+from snnmap.training.stats import best_alpha_index, mean_std, welch
 
 _MEANS = ("spurious_rate", "missed_rate", "error_rate", "synaptic_ops_per_frame", "fc2_macs_per_frame", "elapsed_s")
 _LATER_MEANS = ("error_rate_right", "error_rate_left", "baseline_mse")  # absent from older tables
@@ -127,14 +127,14 @@ def chip_table(runs: pd.DataFrame) -> pd.DataFrame:
 def welch_tests(table: pd.DataFrame) -> pd.DataFrame:
     """Every SNN configuration against the CNN, on the test MSE and on the sign-error rate.
 
-    One row per (gain, alpha): ``best`` (the gain's lowest mean test MSE), ``snn_n`` and,
+    One row per (gain, alpha): ``best`` (the gain's best alpha, :func:`best_alpha_index`), ``snn_n`` and,
     per metric prefix of :data:`TESTED` (``mse``, ``err``), ``<p>_snn_mean``, ``<p>_snn_std``
     and, with a CNN in ``table``, ``cnn_n``, ``<p>_cnn_mean``, ``<p>_cnn_std``, ``<p>_t``, ``<p>_p``.
     """
     cnn = table[table["model"] == "lidar-cnn"]
     rows = []
     for gain, snn in table[table["model"] == "lidar-snn"].groupby("gain", sort=True):
-        best = snn["test_mse_mean"].idxmin()
+        best = best_alpha_index(snn)
         for index, config in snn.iterrows():
             row = {"gain": gain, "alpha": config["alpha"], "best": index == best, "snn_n": int(config["runs"])}
             for prefix, column in TESTED:
@@ -450,7 +450,7 @@ def plot_traces(results: Path, runs: pd.DataFrame, table: pd.DataFrame, gain: st
     snn = table[(table["model"] == "lidar-snn") & (table["gain"] == gain)]
     if snn.empty:
         return None
-    best = float(snn.loc[snn["test_mse_mean"].idxmin(), "alpha"])
+    best = float(snn.loc[best_alpha_index(snn), "alpha"])
     largest = float(snn["alpha"].max())
     fold = int(runs["fold"].min())
     wanted = [(f"SNN alpha {largest:g}", "lidar-snn", largest)] if largest != best else []
