@@ -330,6 +330,12 @@ CASES = [
     ("new lidar-snn --alpha nan -o m.pt", "alpha must lie in [0, 1]", None),
     ("new lidar-snn --alpha inf -o m.pt", "alpha must lie in [0, 1]", None),
     ("data generate -o d --sequences 0", "expected a positive integer", None),
+    ("data generate -o d --sequences 100000", "expected a positive integer up to 10,000, not 100000", None),
+    ("verify OUT --frames 1000000", "expected a positive integer up to 100,000", None),
+    ("verify OUT --workers 5000", "expected a positive integer up to 1,024", None),
+    ("compile TINY --target generic-core --calibration-frames 200000", "up to 100,000", None),
+    ("train --data DS --model lidar-snn -o m.pt --epochs 10000000", "expected a positive integer up to 1,000,000", None),
+    ("sweep --data DS --alphas 0.6 --threads 0 -o r", "expected a positive integer up to 1,024, not 0", None),
 ]
 
 

@@ -18,14 +18,32 @@ def alpha(text: str) -> float:
     return value
 
 
-def positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, not {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, not {value}")
-    return value
+MAX_COUNT = 1_000_000  # epochs, window, batch: far past any real run, short of a typo that never ends
+MAX_FRAMES = 100_000  # frames a command generates or reads at once (the paper's dataset holds 8,039)
+MAX_SEQUENCES = 10_000  # drives a dataset simulates (the paper's holds 38)
+MAX_PROCESSES = 1_024  # workers or threads on one machine
+
+
+def count(limit: int):
+    """An argument type: a whole number in 1..``limit``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a positive integer, not {text!r}") from None
+        if not 1 <= value <= limit:
+            raise argparse.ArgumentTypeError(f"expected a positive integer up to {limit:,}, not {value}")
+        return value
+
+    parse.__name__ = "positive integer"  # what argparse names in its own errors
+    return parse
+
+
+positive = count(MAX_COUNT)
+frame_count = count(MAX_FRAMES)
+sequence_count = count(MAX_SEQUENCES)
+process_count = count(MAX_PROCESSES)
 
 
 def seed(text: str) -> int:

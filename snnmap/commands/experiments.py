@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from snnmap.commands.args import alpha, positive, seed
+from snnmap.commands.args import alpha, frame_count, positive, process_count, seed, sequence_count
 from snnmap.errors import SnnmapError
 from snnmap.nn import GAINS
 
@@ -137,7 +137,7 @@ def _training_options(parser: argparse.ArgumentParser) -> None:
                         help="SNN loss: MSE of tanh(V - threshold) of the output membrane (default) or of the remapped spikes 2s-1 (the paper's)")
     parser.add_argument("--split-seed", type=seed, default=0, help="seed of the sequence-level fold split (default 0)")
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto", help="auto: CUDA when available (default)")
-    parser.add_argument("--threads", type=positive, help="torch CPU threads per run (default: all cores; 1 is faster on a busy machine)")
+    parser.add_argument("--threads", type=process_count, help="torch CPU threads per run (default: all cores; 1 is faster on a busy machine)")
 
 
 def register(sub) -> None:
@@ -145,7 +145,7 @@ def register(sub) -> None:
     actions = data.add_subparsers(dest="action", required=True, metavar="ACTION")
     gen = actions.add_parser("generate", help="simulate drives and write a dataset folder", description="Simulate the paper's recordings and write a dataset folder.")
     gen.add_argument("-o", "--output", required=True, metavar="DIR", help="dataset folder to write (must be new or empty)")
-    gen.add_argument("--sequences", type=positive, default=38, help="number of drives (default 38, as the paper)")
+    gen.add_argument("--sequences", type=sequence_count, default=38, help="number of drives (default 38, as the paper)")
     gen.add_argument("--seed", type=seed, default=0, help="generator seed (default 0)")
     gen.add_argument("--overwrite", action="store_true", help="replace an existing dataset folder")
     gen.add_argument("--operator", action="append", default=[], metavar="FIELD=VALUE",
@@ -182,13 +182,13 @@ def register(sub) -> None:
     sweep.add_argument("--folds", type=positive, default=5, help="cross-validation folds (default 5)")
     sweep.add_argument("--no-cnn", action="store_true", help="skip the CNN runs")
     sweep.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes (default) or Ray tasks")
-    sweep.add_argument("--workers", type=positive, help="parallel runs (local default 1 = in-process; ray: CPUs of the local Ray, default all)")
+    sweep.add_argument("--workers", type=process_count, help="parallel runs (local default 1 = in-process; ray: CPUs of the local Ray, default all)")
     sweep.add_argument("--address", help="Ray cluster address (default: start a local Ray)")
     sweep.add_argument("--targets", default="generic-core", metavar="TARGET[,TARGET...]",
                        help="compile every trained SNN onto these targets (built-in names, see 'snnmap targets', or .toml files), "
                             "verify it on its test fold and record on-chip MSE and cost (default generic-core; none: train only, "
                             "a later run with targets deploys the trained models)")
-    sweep.add_argument("--calibration-frames", type=positive, default=32, metavar="N",
+    sweep.add_argument("--calibration-frames", type=frame_count, default=32, metavar="N",
                        help="frames of each training sequence the compiler calibrates on (default 32)")
     sweep.add_argument("-o", "--output", required=True, metavar="RESULTS_DIR", help="results folder (created; reused to resume)")
     sweep.set_defaults(run=cmd_sweep)

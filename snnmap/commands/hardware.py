@@ -9,7 +9,7 @@ import warnings
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from snnmap.commands.args import add_model_arguments, graph_from_args, positive, seed
+from snnmap.commands.args import add_model_arguments, frame_count, graph_from_args, process_count, seed, sequence_count
 from snnmap.errors import Note
 from snnmap.compilers.objectives import OBJECTIVES
 
@@ -155,7 +155,7 @@ def register(sub) -> None:
     add_model_arguments(comp)
     comp.add_argument("--target", required=True, metavar="TARGET", help="a built-in target name (see 'snnmap targets') or a .toml file")
     comp.add_argument("-o", "--output", metavar="OUTDIR", help="output folder (default MODEL-TARGET)")
-    comp.add_argument("--calibration-frames", type=positive, metavar="N",
+    comp.add_argument("--calibration-frames", type=frame_count, metavar="N",
                       help="frames to calibrate on: generated (default 32, 4 drives), or the first N of --input (default: a frames "
                            "file whole, a dataset's sequences cut to 32 frames or to the shortest)")
     comp.add_argument("--input", metavar="FILE", help="calibrate on these frames (a frames .npz or a dataset folder) instead")
@@ -169,14 +169,14 @@ def register(sub) -> None:
                          description="Run the compiled program on the event simulator and on the PyTorch integer reference with the "
                                      "same inputs; print 'bit-exact: yes' or 'bit-exact: no' with the first difference (exit 1).")
     ver.add_argument("outdir", metavar="OUTDIR", help="a folder written by 'snnmap compile'")
-    ver.add_argument("--frames", type=positive, metavar="N",
+    ver.add_argument("--frames", type=frame_count, metavar="N",
                      help="timesteps to run: generated (default 32), the first N of a frames file (default all), or at most N "
                           "of each dataset sequence (default all)")
     ver.add_argument("--seed", type=seed, default=0, help="seed of the generated frames (default 0)")
     ver.add_argument("--input", metavar="FILE", help="frames .npz or dataset folder instead of generated frames; a dataset is "
                                                      "verified one sequence at a time, every frame, each from zero state")
-    ver.add_argument("--sequences", type=positive, metavar="N", help="with a dataset --input: only its first N sequences (default all)")
-    ver.add_argument("--workers", type=positive, metavar="N",
+    ver.add_argument("--sequences", type=sequence_count, metavar="N", help="with a dataset --input: only its first N sequences (default all)")
+    ver.add_argument("--workers", type=process_count, metavar="N",
                      help=f"with a dataset --input: processes verifying sequences in parallel (default all cores, here {os.cpu_count()})")
     ver.add_argument("--against", default="reference", metavar="NAME",
                      help="what to compare the simulator with: 'reference', snnmap's PyTorch integer reference (default), or a "
