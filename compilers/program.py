@@ -23,6 +23,7 @@ from snnmap.compilers.partition import Partition
 from snnmap.compilers.placement import Placement, physical_slots
 from snnmap.compilers.qgraph import InputPort, QGraph, Shaped
 from snnmap.compilers.synapses import NeuronIndex, Synapses
+from snnmap.compilers.whole_layers import memory_use
 from snnmap.errors import SnnmapError
 from snnmap.hw_models.target import Core, Target, target_from_data, target_to_data
 
@@ -127,6 +128,7 @@ def build_program(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, partit
         biases.append(np.broadcast_to(pop.bias, pop.shape).ravel())
     dense = tuple(DenseEntry(p.name, p.src, p.dst, p.weight.astype(np.int64), p.src_index, p.shift)
                   for p in qgraph.projections if p.src in qgraph.inputs and qgraph.inputs[p.src].encoding == "dense")
+    recorded = {"core_memory": _core_memory(qgraph, index, partition, placement, target)} if target.whole_layers else {}
     return Program(
         target=target, inputs=tuple(qgraph.inputs.values()),
         input_offsets={n: index.offsets[n] for n, p in qgraph.inputs.items() if p.encoding == "spikes"},
@@ -138,8 +140,18 @@ def build_program(qgraph: QGraph, index: NeuronIndex, synapses: Synapses, partit
         route_nonzero=partition.route_nonzero, dense=dense,
         core_chip=np.asarray(placement.chip, np.int32), core_row=np.asarray(placement.tile_row, np.int32),
         core_col=np.asarray(placement.global_col, np.int32), core_slot=np.asarray(placement.slot, np.int32),
-        metadata={"snnmap_version": __version__, **(metadata or {})}, synapse_current=synapses.current,
+        metadata={"snnmap_version": __version__, **(metadata or {}), **recorded}, synapse_current=synapses.current,
     )
+
+
+def _core_memory(qgraph: QGraph, index: NeuronIndex, partition: Partition, placement: Placement, target: Target) -> list[dict[str, Any]]:
+    """Metadata "core_memory" of a whole-layer target: per core, the neuron entries and the entries per
+    weight memory of the populations on it, as the fit check counts them
+    (:func:`snnmap.compilers.whole_layers.memory_use`); the cost report reads its memory figures from it."""
+    held: list[list[str]] = [[] for _ in range(partition.cores)]
+    for name in qgraph.populations:
+        held[int(partition.core_of[index.offsets[name]])].append(name)
+    return memory_use(qgraph, target, held, target.core_budget(physical_slots(placement, target.chip)))
 
 
 _ARRAYS = ("threshold", "bias", "core_of", "synapse_indptr", "synapse_target", "synapse_weight", "synapse_shift", "route_indptr", "route_core",

@@ -22,6 +22,8 @@ Then each core's neurons may send to at most ``max_destination_cores`` other cor
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -46,6 +48,17 @@ def core_load(qgraph: QGraph, target: Target, core: Core, held: list[str]) -> tu
     """(neuron entries, entries per weight memory, the first reason ``held`` does not fit, with its fix, or None)."""
     neurons, used, problems = _load(qgraph, target, core, held)
     return neurons, used, problems[0][1] if problems else None
+
+
+def memory_use(qgraph: QGraph, target: Target, held: Sequence[Sequence[str]], budgets: Sequence[Core]) -> list[dict[str, Any]]:
+    """Per core ``c``, the entries the fit check (:func:`core_load`) counts for the populations
+    ``held[c]`` on the core with budget ``budgets[c]``: ``{"neuron_entries": int, "weight_entries":
+    [int, one per memory of budgets[c].weight_memories(target.neuron.weight_bits)]}``."""
+    use = []
+    for names, core in zip(held, budgets, strict=True):
+        neurons, used, _ = _load(qgraph, target, core, list(names))
+        use.append({"neuron_entries": int(neurons), "weight_entries": [int(u) for u in used]})
+    return use
 
 
 def _load(qgraph: QGraph, target: Target, core: Core, held: list[str]) -> tuple[int, list[int], list[tuple[float, str]]]:

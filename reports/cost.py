@@ -37,6 +37,16 @@ neuron.threshold_bits + neuron.bias_bits), plus state_bits more per neuron of a 
 (its synaptic current); routing = routing entries (one per source neuron
 and destination core) * core.routing_entry_bits.
 
+Per core (:func:`core_memory_figures`), on a whole-layer target, memory counts as the fit check
+counts it (``snnmap.compilers.memory``, entries recorded at compile time in the program's
+metadata "core_memory"): ``neuron_util`` = the neuron entries of the populations on the core
+(its ``neuron_layout``) / ``neurons_per_core``; ``synapse_bits`` = the entries used in its weight
+memories (each memory's layout) * their ``entry_bits``; ``synapse_util`` = the fill of its
+fullest weight memory, entries used / entries, so a layer that fits has every figure <= 1 and
+one that fills a memory exactly 1. On a split-layer target (and for programs compiled before
+the entries were recorded): neurons / neurons_per_core, the stored synapses' bits (as above)
+and those / synapse_memory_bits.
+
 SOP conventions: ``sops`` counts every synaptic event the chip performs, including the
 max-pool OR neurons' (population kind "pool": one op per spike and window tap; about 1 % on
 the bundled demo network). The CNN twin counts pooling as 0 MACs, and NeuroBench
@@ -393,14 +403,14 @@ def cost_report(program: Program, trace: Trace, *, target: Target | None = None,
     stored = count(syn_core, cores) + core_dense
     budgets = program.core_budgets()
     budget = lambda key: np.array([getattr(b, key) for b in budgets], np.float64)  # noqa: E731
+    neuron_util, synapse_bits, synapse_util = core_memory_figures(program, neurons_at.sum(axis=0), stored * bits_per_synapse)
     energy_core = sum(per_core[{"dense_macs": "macs"}.get(stem, stem)] * getattr(e, figure) for stem, figure in _ENERGY_TERMS.items())
     energy_core = energy_core + count(program.core_of, cores, emitted[:n]) * e.spike_generated_pj
     cores_table = _tidy(pd.DataFrame({
         "core": np.arange(cores), "chip": program.core_chip, "row": program.core_row, "col": program.core_col,
         "layers": [",".join(pops[i].name for i in np.nonzero(neurons_at[:, c])[0]) for c in range(cores)],
-        "neurons": neurons_at.sum(axis=0), "neuron_util": neurons_at.sum(axis=0) / budget("neurons_per_core"),
-        "synapses": stored, "synapse_bits": stored * bits_per_synapse,
-        "synapse_util": stored * bits_per_synapse / budget("synapse_memory_bits"),
+        "neurons": neurons_at.sum(axis=0), "neuron_util": neuron_util,
+        "synapses": stored, "synapse_bits": synapse_bits, "synapse_util": synapse_util,
         "input_axons": axons, "axon_util": axons / budget("max_input_axons"),
         "routes": core_routes, "fanout_util": core_routes / budget("max_fanout"),
         "routing_util": core_routes * budget("routing_entry_bits") / budget("routing_memory_bits"),
@@ -431,6 +441,30 @@ def cost_report(program: Program, trace: Trace, *, target: Target | None = None,
              "source": program.metadata.get("frontend"), "snnmap_version": program.metadata.get("snnmap_version")}
     return CostReport(model, {"name": target.name, "description": target.description, "origin": target.origin},
                       totals, layers, cores_table, comparison, sources, waves)
+
+
+def core_memory_figures(program: Program, neurons: np.ndarray, synapse_bits: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(neuron_util, synapse_bits, synapse_util)`` of every core (module docstring, "Memory").
+
+    With the program's metadata "core_memory" (whole-layer targets): the neuron entries over
+    ``neurons_per_core``; the bits of the weight-memory entries used; the fill of the core's
+    fullest weight memory (entries used / entries, 0 where a memory holds nothing, inf where a
+    memory of no entries holds some). Without it (split-layer targets, and programs compiled
+    before it was recorded): ``neurons`` over ``neurons_per_core``, ``synapse_bits`` (the
+    stored synapses' bits) as given and over ``synapse_memory_bits``."""
+    budgets = program.core_budgets()
+    recorded = program.metadata.get("core_memory")
+    if recorded is None:
+        return (neurons / np.array([b.neurons_per_core for b in budgets], np.float64), synapse_bits,
+                synapse_bits / np.array([b.synapse_memory_bits for b in budgets], np.float64))
+    weight_bits = program.target.neuron.weight_bits
+    neuron_util, bits, fill = (np.zeros(program.cores) for _ in range(3))
+    for c, (use, core) in enumerate(zip(recorded, budgets, strict=True)):
+        memories = core.weight_memories(weight_bits)
+        neuron_util[c] = use["neuron_entries"] / core.neurons_per_core
+        bits[c] = sum(u * m.entry_bits for u, m in zip(use["weight_entries"], memories, strict=True))
+        fill[c] = max((u / m.entries if m.entries else (np.inf if u else 0.0) for u, m in zip(use["weight_entries"], memories)), default=0.0)
+    return neuron_util, bits, fill
 
 
 def wave_busy_cycles(program: Program, trace: Trace) -> np.ndarray:
