@@ -72,9 +72,18 @@ class CompiledModel:
         return self.program.target.name
 
 
-def _graph(model_or_path: Any, trust_pickle: bool = False) -> Graph:
+def _is_module(value: Any) -> bool:
+    from torch import nn
+
+    return isinstance(value, nn.Module)
+
+
+def _graph(model_or_path: Any, trust_pickle: bool = False, input_shapes: Mapping[str, tuple[int, ...]] | None = None) -> Graph:
     from snnmap.ir.graph import Graph
 
+    if input_shapes is not None and not _is_module(model_or_path):
+        raise SnnmapError("input_shapes= applies to an nn.Module, whose forward arguments it sizes; a graph or model file "
+                          "records its own input shapes, so drop input_shapes=")
     if isinstance(model_or_path, Graph):
         return model_or_path
     if isinstance(model_or_path, (str, os.PathLike)):
@@ -86,7 +95,7 @@ def _graph(model_or_path: Any, trust_pickle: bool = False) -> Graph:
     if isinstance(model_or_path, nn.Module):
         from snnmap.frontends import from_torch
 
-        return from_torch(model_or_path)
+        return from_torch(model_or_path, input_shapes)
     raise SnnmapError(f"compile takes an nn.Module, a snnmap Graph or a model file path (.pt or .nir), not {type(model_or_path).__name__}")
 
 
@@ -112,9 +121,12 @@ def _inputs(spec: Inputs, shapes: Mapping[str, tuple[int, ...]], encodings: Mapp
 
 def compile(model_or_path: nn.Module | Graph | str | os.PathLike[str], target: str | os.PathLike[str] = DEFAULT_TARGET,
             calibration: Inputs = None, *, evaluation: Inputs = None, output: str | os.PathLike[str] | None = None,
-            seed: int = 0, trust_pickle: bool = False, progress: bool = False, objective: str = "energy") -> CompiledModel:
+            seed: int = 0, trust_pickle: bool = False, progress: bool = False, objective: str = "energy",
+            input_shapes: Mapping[str, tuple[int, ...]] | None = None) -> CompiledModel:
     """Compile ``model_or_path`` for ``target`` (a built-in name or a ``.toml`` file), partitioned
     for ``objective`` ("energy", "cores" or "latency", as ``snnmap compile --objective``).
+    ``input_shapes`` sizes an ``nn.Module``'s forward arguments, ``{name: per-sample shape}``
+    (default: the module's ``input_shapes`` attribute).
 
     Calibrates the quantizer on ``calibration`` (default: 32 generated frames x 4 samples,
     sized from the model's inputs as the module doc says) and builds the cost report on
@@ -128,7 +140,7 @@ def compile(model_or_path: nn.Module | Graph | str | os.PathLike[str], target: s
     from snnmap.reports.cost import cost_report
     from snnmap.sim import simulate
 
-    graph = _graph(model_or_path, trust_pickle)
+    graph = _graph(model_or_path, trust_pickle, input_shapes)
     shapes = {name: graph.nodes[name].shape for name in graph.input_names}
     encodings = graph_encodings(graph)
     frames = _inputs(calibration, shapes, encodings, 4, seed, "calibration")

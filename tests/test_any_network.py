@@ -169,3 +169,25 @@ def test_a_wrong_shaped_frames_file_is_one_line_naming_what_gave_it(nir_files, t
         with pytest.raises(snnmap.SnnmapError) as info:
             call()
         assert named in str(info.value) and "--" not in str(info.value) and "\n" not in str(info.value)
+
+
+class Unsized(nn.Module):
+    """16 inputs to 4 LIF neurons, with no ``input_shapes`` attribute: the caller sizes its input."""
+
+    def __init__(self):
+        super().__init__()
+        self.fc, self.lif = nn.Linear(16, 4), snn.LIF(0.9, "1")
+        with torch.no_grad():
+            self.fc.weight.copy_(torch.rand(4, 16, generator=torch.Generator().manual_seed(2)))
+
+    def forward(self, x):
+        return self.lif(self.fc(x))
+
+
+def test_compile_takes_the_input_shapes_of_a_module_that_records_none():
+    with pytest.raises(snnmap.SnnmapError, match="no shape for input 'x'"):
+        snnmap.compile(Unsized(), "generic-core")
+    compiled = snnmap.compile(Unsized(), "generic-core", input_shapes={"x": (16,)})
+    assert snnmap.verify(compiled).exact and compiled.program.inputs[0].shape == (16,)
+    with pytest.raises(snnmap.SnnmapError, match="input_shapes= applies to an nn.Module"):
+        snnmap.compile(from_torch(DenseSNN()), "generic-core", input_shapes={"x": (16,)})
