@@ -34,7 +34,7 @@ between them). Workers die with the driver, even when it is killed with SIGKILL
 changes); an interrupted driver (Ctrl-C, SIGTERM) stops its workers, saves every run that
 had already finished and then raises :class:`KeyboardInterrupt`; a save is never cut in
 half by an interrupt. ``ray`` submits each run as a Ray task (``num_cpus=1``) to the cluster at
-``address`` or to a local Ray started with ``num_cpus=workers`` (default: all cores) and
+``address`` or to a new local Ray of its own (``address="local"``: never a cluster it was not given) with ``num_cpus=workers`` (default: all cores) and
 no dashboard (an ``address`` that does not answer within :data:`RAY_CONNECT_TIMEOUT_S`
 is an error); the data travel through the object store and the trained models come back
 to the driver, so the cluster needs snnmap installed but no shared file system.
@@ -506,7 +506,9 @@ def _ray(data: TrainingData, todo: list[RunSpec], settings: TrainSettings, worke
             if address:
                 ray.init(address=address, logging_level="ERROR", log_to_driver=False)
             else:
-                ray.init(num_cpus=workers or os.cpu_count(), include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+                # "local": always a new instance of its own, never a cluster a file of an earlier `ray start` names
+                ray.init(address="local", num_cpus=workers or os.cpu_count(), include_dashboard=False, logging_level="ERROR",
+                         log_to_driver=False)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise SnnmapError(f"cannot start or reach Ray{f' at {address}' if address else ''}: {str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__}") from None
     try:
