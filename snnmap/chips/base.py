@@ -86,3 +86,19 @@ def check_rules(rules: tuple[Rule, ...], qgraph: QGraph) -> None:
     message = first_violation(rules, qgraph)
     if message is not None:
         raise SnnmapError(message)
+
+
+def one_spike_input(chip: str, takes: str) -> Rule:
+    """The design rule ``one_spike_input`` of a chip (``chip``, as its messages name it) that reads
+    one stream of spike events; ``takes`` says what it takes, for the message."""
+
+    def rule(qgraph: QGraph) -> str | None:
+        """One network input, of spike events."""
+        ports = list(qgraph.inputs.values())
+        if len(ports) == 1 and ports[0].encoding == "spikes":
+            return None
+        inputs = ", ".join(f"{p.name!r} ({p.encoding})" for p in ports)
+        return f"{chip} rule one_spike_input: the network's inputs are {inputs}; {takes}; merge the inputs into one input of event counts"
+
+    rule.__name__ = "one_spike_input"
+    return rule

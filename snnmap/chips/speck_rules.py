@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from snnmap.chips import base as chip_rules
 from snnmap.compilers.qgraph import QGraph
 
 
@@ -21,14 +22,7 @@ def _rule(name: str, text: str) -> str:
     return f"speck rule {name}: {text}"
 
 
-def one_spike_input(qgraph: QGraph) -> str | None:
-    """One network input, of spike events."""
-    ports = list(qgraph.inputs.values())
-    if len(ports) == 1 and ports[0].encoding == "spikes":
-        return None
-    inputs = ", ".join(f"{p.name!r} ({p.encoding})" for p in ports)
-    return _rule("one_spike_input", f"the network's inputs are {inputs}; Speck takes one stream of input events; "
-                                    "merge the inputs into one input of event counts")
+one_spike_input = chip_rules.one_spike_input("speck", "Speck takes one stream of input events")
 
 
 def one_threshold_per_layer(qgraph: QGraph) -> str | None:

@@ -10,6 +10,7 @@ checked. The pool sizes and memory capacities are target data and are checked by
 
 from __future__ import annotations
 
+from snnmap.chips import base as chip_rules
 from snnmap.compilers.qgraph import Projection, QGraph
 
 _KINDS = {"readout": "an LI readout", "pool": "a max pool"}
@@ -30,14 +31,7 @@ def memory_of(qgraph: QGraph, p: Projection) -> str:
     return "in" if p.src in qgraph.inputs else "out" if p.dst in _outputs(qgraph) else "rec"
 
 
-def one_spike_input(qgraph: QGraph) -> str | None:
-    """One network input, of spike events."""
-    ports = list(qgraph.inputs.values())
-    if len(ports) == 1 and ports[0].encoding == "spikes":
-        return None
-    inputs = ", ".join(f"{p.name!r} ({p.encoding})" for p in ports)
-    return _rule("one_spike_input", f"the network's inputs are {inputs}; Xylo takes one spike input of up to 16 channels; "
-                                    "merge the inputs into one input of event counts")
+one_spike_input = chip_rules.one_spike_input("xylo-audio2", "Xylo takes one spike input of up to 16 channels")
 
 
 def one_output_population(qgraph: QGraph) -> str | None:
