@@ -130,11 +130,10 @@ def check_output_folder(path: str | os.PathLike, kind: str, *, replace: bool = T
     if not path.is_dir() or not any(path.iterdir()):
         return path
     owned, foreign = _owned(path, spec)
+    shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3:,} more" if len(foreign) > 3 else "")
     if not owned:
-        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3:,} more" if len(foreign) > 3 else "")
         raise SnnmapError(f"{path} is not empty and was not written by '{spec.writer}' (it holds {shown}); {fix}")
     if foreign:
-        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3:,} more" if len(foreign) > 3 else "")
         raise SnnmapError(f"{path} holds files snnmap did not write ({shown}); move them out of the folder, or {fix}")
     if not replace:
         raise SnnmapError(f"{path} already holds a {kind} folder; {fix}, or pass {replace_flag} to replace it")
