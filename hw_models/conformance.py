@@ -92,7 +92,7 @@ _SMALL = {"weight_bits": 8, "state_bits": 8, "threshold_bits": 8, "bias_bits": 8
 
 _XYLO16 = {"weight_bits": 8, "state_bits": 16, "threshold_bits": 16, "bias_bits": 16, "decay": "shift", "rounding": "floor",
            "reset": "subtract"}
-"""16-bit registers with floor shift decay and subtract reset (Xylo Audio 2's format; TARGETS.md)."""
+"""16-bit registers with floor shift decay and subtract reset (Xylo Audio 2's format, as its target file gives it)."""
 
 _Rows = Sequence[Sequence[int]]
 

@@ -5,8 +5,8 @@ that render to Markdown, CSV and a stable JSON schema.
 placement) and the Trace of ``snnmap.sim.simulate`` (spikes, counters per step, sample and
 core, latency). Energy figures, memory widths and per-core capacities come from
 ``target`` (default ``program.target``); cycles are converted to time with the clock of
-``program.target``, whose timing produced the trace. Counting follows DESIGN.md
-("Counting"): one SOP is one (spike, synapse) pair, border-aware; ``frames`` = steps x
+``program.target``, whose timing produced the trace. Counting follows
+:mod:`snnmap.reports.counting`: one SOP is one (spike, synapse) pair, border-aware; ``frames`` = steps x
 batch, and "per step" means the mean over steps and samples (total / frames).
 
 Energy (pJ), every figure cited in ``sources``::
@@ -24,7 +24,7 @@ Latency per step: the trace's (the simulator's waves) unless ``timing.step_model
 "core_pipelines", then :func:`step_latency_cycles` (each core's send and receive pipelines
 side by side, as SANA-FE; see ``hw_models.target.Timing``).
 
-CNN comparison, "compute-only" and "memory-inclusive" side by side (TARGETS.md, Horowitz,
+CNN comparison, "compute-only" and "memory-inclusive" side by side (Horowitz,
 ISSCC 2014, 45 nm): compute-only charges the CNN twin ``MACs * energy.mac_pj`` and the SNN
 ``SOPs * energy.ac_pj + dense MACs * energy.mac_pj``; memory-inclusive adds one weight read
 per operation, Horowitz's 64-bit SRAM read from a 32 KB array (20 pJ) scaled linearly to

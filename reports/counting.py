@@ -1,4 +1,4 @@
-"""Counting rules shared by inspection and cost reports (see DESIGN.md, "Counting").
+"""Counting rules shared by inspection and cost reports.
 
 A synapse is one (input neuron, output neuron) connection that exists in the layer;
 for convolutions and pooling windows it is border-aware: taps that fall on padding

@@ -33,7 +33,7 @@ XYLO_NEURON = dict(
     current_update="add_then_leak", bias_target="membrane", membrane_saturation="per_term",
     accumulation="saturate_per_event", max_input_events=15, weight_exponent="memory",
 )
-"""Xylo Audio 2 as TARGETS.md and XyloSim 0.1.3 define it."""
+"""Xylo Audio 2 as its target file and XyloSim 0.1.3 define it."""
 
 
 def xylo_like_target():
