@@ -341,8 +341,8 @@ def test_a_pickled_module_without_input_shapes_says_what_to_set(tmp_path, capsys
     torch.save(torch.nn.Sequential(torch.nn.Linear(2, 2)), tmp_path / "seq.pt")
     code, err = run_main(["inspect", tmp_path / "seq.pt", "--trust-pickle"], capsys)
     assert code == 2 and err.splitlines()[-1] == (
-        "snnmap: error: no shape for input 'input': the model does not record its input shapes and the CLI has no option "
-        "for them; set the module's input_shapes attribute to {'input': per-sample shape} before saving it")
+        "snnmap: error: no shape for input 'input': the module records no input shapes; set its input_shapes attribute to "
+        "{'input': per-sample shape} before saving it (or, in Python, pass that as input_shapes= to snnmap.compile)")
 
 
 def test_data_show_on_a_file_says_it_is_a_file(tmp_path, capsys):

@@ -135,9 +135,9 @@ def from_torch(model: nn.Module, input_shapes: Mapping[str, tuple[int, ...]] | N
         op, target = fx_node.op, fx_node.target
         if op == "placeholder":
             if target not in shapes:
-                raise FrontendError(f"no shape for input {target!r}: the module records no input shapes; pass input_shapes="
-                                    f"{{'{target}': per-sample shape}} (snnmap.compile, from_torch), or set the module's input_shapes "
-                                    "attribute to that before saving it")
+                raise FrontendError(f"no shape for input {target!r}: the module records no input shapes; set its input_shapes "
+                                    f"attribute to {{'{target}': per-sample shape}} before saving it (or, in Python, pass that as "
+                                    "input_shapes= to snnmap.compile)")
             nodes[target] = ir.Input(shapes[target])
             value[fx_node] = target
         elif op == "call_module":
