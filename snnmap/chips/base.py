@@ -72,20 +72,12 @@ class ChipModule:
         object.__setattr__(self, "simulators", MappingProxyType(dict(self.simulators)))
 
 
-def first_violation(rules: tuple[Rule, ...], qgraph: QGraph) -> str | None:
-    """The message of the first rule ``qgraph`` breaks, in order; None when it obeys them all."""
+def check_rules(rules: tuple[Rule, ...], qgraph: QGraph) -> None:
+    """Raise a one-line SnnmapError with the first rule ``qgraph`` breaks, in order."""
     for rule in rules:
         message = rule(qgraph)
         if message is not None:
-            return message
-    return None
-
-
-def check_rules(rules: tuple[Rule, ...], qgraph: QGraph) -> None:
-    """Raise a one-line SnnmapError with the first rule ``qgraph`` breaks."""
-    message = first_violation(rules, qgraph)
-    if message is not None:
-        raise SnnmapError(message)
+            raise SnnmapError(message)
 
 
 def one_spike_input(chip: str, takes: str) -> Rule:
